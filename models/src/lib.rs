@@ -1,0 +1,2 @@
+//! Reference models for fusekit.
+#![deny(missing_docs)]

@@ -1,0 +1,282 @@
+//! The linearised Kalman engine: EKF (additive chart) and error-state EKF (manifold chart).
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use super::linearize::{chart_change, process_noise, step_jacobians};
+use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
+use crate::autodiff::jacobian;
+use crate::dual::Dual;
+use crate::error::{check_finite, FilterError, Result};
+use crate::manifold::{Euclidean, StateSpace};
+use crate::model::{MeasurementModel, Propagator};
+use crate::scalar::lift;
+use crate::stats::chi2_quantile;
+
+/// A linearised Kalman filter whose covariance lives in chart `C` (`K` coordinates).
+///
+/// - `P`: the propagator (model + discretisation), `Sp`: the model's state space
+///   (`N` ambient, `D` tangent), `U`: the input size.
+/// - With `C = Euclidean`, `K = N` this is the classic EKF ([`Ekf`]); with `C = Sp`,
+///   `K = D` it is the error-state EKF ([`Eskf`]).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Kalman<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize> {
+    propagator: P,
+    space: Sp,
+    chart: C,
+    x: SVector<f64, N>,
+    p: SMatrix<f64, K, K>,
+    t: f64,
+    noise: ProcessNoise<U, D>,
+    config: KalmanConfig,
+    /// χ² gate thresholds by measurement size (0 = not yet computed).
+    gate_cache: [f64; 16],
+}
+
+/// The extended Kalman filter on the ambient state (covariance `N×N`).
+pub type Ekf<P, Sp, const N: usize, const D: usize, const U: usize> =
+    Kalman<P, Sp, Euclidean, N, N, D, U>;
+
+/// The error-state EKF (covariance `D×D` in the model's tangent space).
+pub type Eskf<P, Sp, const N: usize, const D: usize, const U: usize> =
+    Kalman<P, Sp, Sp, N, D, D, U>;
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize> Kalman<P, Sp, Euclidean, N, N, D, U>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+{
+    /// An EKF starting at `x0` with ambient covariance `p0` (`N×N`) at time `t0`.
+    pub fn ekf(
+        propagator: P,
+        space: Sp,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, N, N>,
+        noise: ProcessNoise<U, D>,
+        t0: f64,
+    ) -> Result<Self> {
+        Self::with_chart(propagator, space, Euclidean, x0, p0, noise, t0)
+    }
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize> Kalman<P, Sp, Sp, N, D, D, U>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D> + Clone,
+{
+    /// An error-state EKF starting at `x0` with tangent covariance `p0` (`D×D`) at `t0`.
+    pub fn eskf(
+        propagator: P,
+        space: Sp,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, D, D>,
+        noise: ProcessNoise<U, D>,
+        t0: f64,
+    ) -> Result<Self> {
+        let chart = space.clone();
+        Self::with_chart(propagator, space, chart, x0, p0, noise, t0)
+    }
+}
+
+impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize>
+    Kalman<P, Sp, C, N, K, D, U>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    C: StateSpace<N, K>,
+{
+    /// A filter in an explicit chart. Checks that `x0`, `p0` are finite, `p0` is positive
+    /// semi-definite enough to factor (`p0 + εI`), and `t0` is finite.
+    pub fn with_chart(
+        propagator: P,
+        space: Sp,
+        chart: C,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, K, K>,
+        noise: ProcessNoise<U, D>,
+        t0: f64,
+    ) -> Result<Self> {
+        check_finite("initial state", x0.iter())?;
+        check_finite("initial covariance", p0.iter())?;
+        if !t0.is_finite() {
+            return Err(FilterError::InvalidConfig {
+                what: format!("initial time {t0} is not finite"),
+            });
+        }
+        let scale = p0.diagonal().amax().max(1.0);
+        let jitter = SMatrix::<f64, K, K>::identity() * (1e-12 * scale);
+        if (p0 + jitter).cholesky().is_none() {
+            return Err(FilterError::NotPositiveDefinite {
+                which: "initial covariance",
+            });
+        }
+        Ok(Self {
+            propagator,
+            space,
+            chart,
+            x: x0,
+            p: p0,
+            t: t0,
+            noise,
+            config: KalmanConfig::default(),
+            gate_cache: [0.0; 16],
+        })
+    }
+
+    /// The same filter with another numerical policy.
+    pub fn with_config(mut self, config: KalmanConfig) -> Result<Self> {
+        if let Some(p) = config.gate_probability {
+            if !(p > 0.0 && p < 1.0) {
+                return Err(FilterError::InvalidConfig {
+                    what: format!("gate probability {p} is not in (0, 1)"),
+                });
+            }
+        }
+        self.config = config;
+        self.gate_cache = [0.0; 16];
+        Ok(self)
+    }
+
+    /// The numerical policy in force.
+    pub fn config(&self) -> &KalmanConfig {
+        &self.config
+    }
+
+    /// The covariance in the engine's own chart (`N×N` for the EKF, `D×D` for the ESKF).
+    pub fn chart_covariance(&self) -> &SMatrix<f64, K, K> {
+        &self.p
+    }
+
+    /// The propagator (model) the filter runs.
+    pub fn propagator(&self) -> &P {
+        &self.propagator
+    }
+
+    /// The process noise.
+    pub fn noise(&self) -> &ProcessNoise<U, D> {
+        &self.noise
+    }
+
+    fn gate_threshold(&mut self, m: usize) -> Option<f64> {
+        let prob = self.config.gate_probability?;
+        if m >= self.gate_cache.len() {
+            return Some(chi2_quantile(prob, m));
+        }
+        if self.gate_cache[m] == 0.0 {
+            self.gate_cache[m] = chi2_quantile(prob, m);
+        }
+        Some(self.gate_cache[m])
+    }
+}
+
+impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize> Filter<N, D, U>
+    for Kalman<P, Sp, C, N, K, D, U>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    C: StateSpace<N, K>,
+{
+    fn time(&self) -> f64 {
+        self.t
+    }
+
+    fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
+        if !(dt.is_finite() && dt >= 0.0) {
+            return Err(FilterError::InvalidStep { dt });
+        }
+        check_finite("input u", u.iter())?;
+        if dt == 0.0 {
+            return Ok(());
+        }
+        let mut x = self.propagator.propagate(&self.x, u, self.t, dt);
+        let (phi, g) = step_jacobians(&self.propagator, &self.chart, &self.x, u, self.t, dt);
+        let q = process_noise(&self.noise, &self.space, &self.chart, &self.x, &g, dt);
+        let mut p = phi * self.p * phi.transpose() + q;
+        p = (p + p.transpose()) * 0.5;
+        check_finite("predicted state", x.iter())?;
+        check_finite("predicted covariance", p.iter())?;
+        if self.config.normalization == Normalization::Always {
+            self.space.normalize(&mut x);
+        }
+        self.x = x;
+        self.p = p;
+        self.t += dt;
+        Ok(())
+    }
+
+    fn update<H, const M: usize>(
+        &mut self,
+        model: &H,
+        z: &SVector<f64, M>,
+    ) -> Result<Innovation<M>>
+    where
+        H: MeasurementModel<N, M>,
+    {
+        check_finite("measurement z", z.iter())?;
+        let r = model.noise();
+        check_finite("measurement noise R", r.iter())?;
+        let (zhat, h) = jacobian(&SVector::<f64, K>::zeros(), |d| {
+            model.measure(&self.chart.plus(&lift::<Dual<K>, N>(&self.x), d))
+        });
+        check_finite("predicted measurement", zhat.iter())?;
+        let nu = model.residual(z, &zhat);
+        check_finite("innovation", nu.iter())?;
+        let ph = self.p * h.transpose();
+        let s = h * ph + r;
+        let s = (s + s.transpose()) * 0.5;
+        let chol = s.cholesky().ok_or(FilterError::NotPositiveDefinite {
+            which: "innovation covariance S",
+        })?;
+        let nis = nu.dot(&chol.solve(&nu));
+        let mut record = Innovation {
+            t: self.t,
+            residual: nu,
+            covariance: s,
+            nis,
+            accepted: true,
+        };
+        if let Some(threshold) = self.gate_threshold(M) {
+            if !(nis <= threshold) {
+                record.accepted = false;
+                return Ok(record);
+            }
+        }
+        let gain: SMatrix<f64, K, M> = chol.solve(&ph.transpose()).transpose();
+        let dx = gain * nu;
+        let mut x = self.chart.plus(&self.x, &dx);
+        let mut p = match self.config.update {
+            CovarianceUpdate::Joseph => {
+                let ikh = SMatrix::<f64, K, K>::identity() - gain * h;
+                ikh * self.p * ikh.transpose() + gain * r * gain.transpose()
+            }
+            CovarianceUpdate::Standard => self.p - gain * ph.transpose(),
+        };
+        if !C::EUCLIDEAN && self.config.reset_covariance {
+            // The error is now measured from x⁺ = x̂ ⊞ δ̂: J = ∂[(x̂ ⊞ (δ̂ + ε)) ⊟ x⁺]/∂ε.
+            let (_, reset) = jacobian(&SVector::<f64, K>::zeros(), |e| {
+                let base = lift::<Dual<K>, N>(&self.x);
+                let moved = self.chart.plus(&base, &(lift::<Dual<K>, K>(&dx) + e));
+                self.chart.minus(&moved, &lift::<Dual<K>, N>(&x))
+            });
+            p = reset * p * reset.transpose();
+        }
+        p = (p + p.transpose()) * 0.5;
+        check_finite("updated state", x.iter())?;
+        check_finite("updated covariance", p.iter())?;
+        if self.config.normalization != Normalization::Never {
+            self.space.normalize(&mut x);
+        }
+        self.x = x;
+        self.p = p;
+        Ok(record)
+    }
+
+    fn estimate(&self) -> SVector<f64, N> {
+        self.x
+    }
+
+    fn covariance(&self) -> SMatrix<f64, D, D> {
+        let j: SMatrix<f64, D, K> = chart_change(&self.chart, &self.space, &self.x);
+        j * self.p * j.transpose()
+    }
+}

@@ -1,0 +1,132 @@
+//! Linearisation of one step and of a measurement in an engine's chart, by autodiff.
+
+use nalgebra::{SMatrix, SVector};
+
+use crate::autodiff::jacobian;
+use crate::dual::Dual;
+use crate::engine::{InputNoiseScaling, ProcessNoise};
+use crate::manifold::StateSpace;
+use crate::model::{Propagator, Transition};
+use crate::scalar::lift;
+
+/// Φ (`K×K`) and `G = ∂x⁺/∂u` (`K×U`) of one step, in chart `C` around `x`.
+///
+/// Φ is the Jacobian of `δ ↦ map(x ⊞ δ) ⊟ map(x)` at `δ = 0`, where `map` is the
+/// propagator's linearisation map; for the series transitions `map` is the Euler step, so
+/// `Φ₁ = I + FΔT` and the higher-order series are formed from `A = Φ₁ − I = FΔT`.
+pub(crate) fn step_jacobians<P, C, const N: usize, const K: usize, const U: usize>(
+    propagator: &P,
+    chart: &C,
+    x: &SVector<f64, N>,
+    u: &SVector<f64, U>,
+    t: f64,
+    dt: f64,
+) -> (SMatrix<f64, K, K>, SMatrix<f64, K, U>)
+where
+    P: Propagator<N, U>,
+    C: StateSpace<N, K>,
+{
+    let center = propagator.linearization_map(x, u, t, dt);
+    let (_, phi) = jacobian(&SVector::<f64, K>::zeros(), |d| {
+        let moved = propagator.linearization_map(&chart.plus(&lift(x), d), &lift(u), t, dt);
+        chart.minus(&moved, &lift::<Dual<K>, N>(&center))
+    });
+    let (_, g) = jacobian(u, |ud| {
+        let moved = propagator.linearization_map(&lift(x), ud, t, dt);
+        chart.minus(&moved, &lift::<Dual<U>, N>(&center))
+    });
+    let phi = match propagator.transition() {
+        Transition::FirstOrder | Transition::ExactStep => phi,
+        Transition::SecondOrder => {
+            let a = phi - SMatrix::<f64, K, K>::identity();
+            phi + a * a * 0.5
+        }
+        Transition::Exponential => expm(&(phi - SMatrix::<f64, K, K>::identity())),
+    };
+    (phi, g)
+}
+
+/// `∂[(x ⊞_from δ) ⊟_to x]/∂δ` at `δ = 0`: maps tangent vectors of chart `from` (size `A`)
+/// to chart `to` (size `B`) at `x`.
+pub(crate) fn chart_change<F, T, const N: usize, const A: usize, const B: usize>(
+    from: &F,
+    to: &T,
+    x: &SVector<f64, N>,
+) -> SMatrix<f64, B, A>
+where
+    F: StateSpace<N, A>,
+    T: StateSpace<N, B>,
+{
+    jacobian(&SVector::<f64, A>::zeros(), |d| {
+        let xd = lift::<Dual<A>, N>(x);
+        to.minus(&from.plus(&xd, d), &xd)
+    })
+    .1
+}
+
+/// The process noise of one step in chart `C` (size `K`), given `G` of the step.
+pub(crate) fn process_noise<Sp, C, const N: usize, const K: usize, const D: usize, const U: usize>(
+    noise: &ProcessNoise<U, D>,
+    space: &Sp,
+    chart: &C,
+    x: &SVector<f64, N>,
+    g: &SMatrix<f64, K, U>,
+    dt: f64,
+) -> SMatrix<f64, K, K>
+where
+    Sp: StateSpace<N, D>,
+    C: StateSpace<N, K>,
+{
+    let mut q = SMatrix::<f64, K, K>::zeros();
+    if let Some(w) = &noise.input {
+        q += g * w * g.transpose();
+        if noise.scaling == InputNoiseScaling::Dt {
+            q /= dt;
+        }
+    }
+    if let Some(qc) = &noise.additive_density {
+        let l: SMatrix<f64, K, D> = chart_change(space, chart, x);
+        q += l * qc * l.transpose() * dt;
+    }
+    q
+}
+
+/// Matrix exponential by scaling and squaring of a Taylor series.
+///
+/// `A = FΔT` is small in filtering, so few squarings are needed; the series is summed to
+/// 16 terms after scaling to `‖A‖∞ ≤ ½`, which leaves a truncation error below 1e-19.
+/// (nalgebra's `exp` needs dimension bounds that generic const sizes cannot state.)
+pub(crate) fn expm<const K: usize>(a: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+    let norm = a.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max);
+    let squarings = if norm > 0.5 {
+        (norm / 0.5).log2().ceil() as i32
+    } else {
+        0
+    };
+    let scaled = a / 2f64.powi(squarings);
+    let mut term = SMatrix::<f64, K, K>::identity();
+    let mut sum = term;
+    for k in 1..=16 {
+        term = term * scaled / k as f64;
+        sum += term;
+    }
+    for _ in 0..squarings {
+        sum = sum * sum;
+    }
+    sum
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn expm_of_rotation_generator() {
+        // exp([[0, -θ], [θ, 0]]) is the rotation by θ.
+        let theta = 2.5_f64;
+        let a = SMatrix::<f64, 2, 2>::new(0.0, -theta, theta, 0.0);
+        let e = expm(&a);
+        let want = SMatrix::<f64, 2, 2>::new(theta.cos(), -theta.sin(), theta.sin(), theta.cos());
+        assert!((e - want).amax() < 1e-13, "{e}");
+    }
+}

@@ -1,0 +1,187 @@
+//! Estimation engines behind one interface, [`Filter`].
+//!
+//! - [`Ekf`]: the extended Kalman filter on the raw ambient state (the paper's additive
+//!   16-state EKF), covariance `N×N`.
+//! - [`Eskf`]: the error-state (multiplicative) EKF: nominal state propagated by the model,
+//!   covariance `D×D` in the tangent space, corrections injected with `⊞`, covariance reset.
+//!
+//! Both are [`Kalman`] with a different *chart* (the coordinates the covariance lives in),
+//! so they share every line of the predict and update. All Jacobians — `Φ`, `G`, `H`, the
+//! reset — come from autodiff through the model and the chart's `⊞`/`⊟`.
+
+mod kalman;
+mod linearize;
+
+pub use kalman::{Ekf, Eskf, Kalman};
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{FilterError, Result};
+use crate::model::MeasurementModel;
+
+/// The interface every engine shares: predict with an input over a step, update with a
+/// measurement model and a measurement, read the estimate and its covariance.
+///
+/// `N` is the ambient state size, `D` the tangent size of the model's state space (the
+/// size of [`Filter::covariance`], whatever the engine's internal coordinates), `U` the
+/// input size.
+pub trait Filter<const N: usize, const D: usize, const U: usize> {
+    /// The filter's current time (s).
+    fn time(&self) -> f64;
+
+    /// Propagates over `dt` seconds with input `u` held constant.
+    ///
+    /// Errors: [`FilterError::InvalidStep`] for a negative or non-finite `dt`,
+    /// [`FilterError::NonFinite`] for a non-finite input or a diverged result. On error the
+    /// filter is unchanged.
+    fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()>;
+
+    /// Propagates to time `t` (an asynchronous measurement's stamp) with input `u`.
+    fn predict_to(&mut self, u: &SVector<f64, U>, t: f64) -> Result<()> {
+        let now = self.time();
+        if t < now {
+            return Err(FilterError::TimeWentBackwards { now, at: t });
+        }
+        self.predict(u, t - now)
+    }
+
+    /// Fuses measurement `z` of `model` at the current time.
+    ///
+    /// A measurement rejected by the gate returns `Ok` with `accepted = false` and leaves the
+    /// filter unchanged; so does any error.
+    fn update<H, const M: usize>(
+        &mut self,
+        model: &H,
+        z: &SVector<f64, M>,
+    ) -> Result<Innovation<M>>
+    where
+        H: MeasurementModel<N, M>;
+
+    /// The state estimate (ambient coordinates).
+    fn estimate(&self) -> SVector<f64, N>;
+
+    /// The estimate's covariance in the tangent space of the model's state space, so that
+    /// every engine reports in the same coordinates.
+    fn covariance(&self) -> SMatrix<f64, D, D>;
+}
+
+/// The record of one measurement update.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Innovation<const M: usize> {
+    /// Time of the update (s).
+    pub t: f64,
+    /// The innovation `ν = z ⊟ h(x̄)`.
+    pub residual: SVector<f64, M>,
+    /// Its covariance `S = H P̄ Hᵀ + R`.
+    pub covariance: SMatrix<f64, M, M>,
+    /// The normalised innovation squared `νᵀ S⁻¹ ν` (χ² with `M` degrees of freedom when
+    /// the filter is consistent).
+    pub nis: f64,
+    /// False when the gate rejected the measurement (the filter was left unchanged).
+    pub accepted: bool,
+}
+
+/// The covariance measurement-update form.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CovarianceUpdate {
+    /// `P = (I − KH) P̄ (I − KH)ᵀ + K R Kᵀ`: keeps P symmetric positive semi-definite even
+    /// with round-off (the paper's eq. 36).
+    #[default]
+    Joseph,
+    /// `P = P̄ − K H P̄`, then symmetrised `(P + Pᵀ)/2`: cheaper, less robust.
+    Standard,
+}
+
+/// When the state is projected back onto its manifold ([`crate::StateSpace::normalize`],
+/// e.g. quaternion renormalisation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Normalization {
+    /// Never: the raw state drifts off the manifold.
+    Never,
+    /// After each measurement update.
+    AfterUpdate,
+    /// After every predict and every update.
+    #[default]
+    Always,
+}
+
+/// How input noise becomes process noise: `Q = G W Gᵀ · s(ΔT)`, with `G = ∂x⁺/∂u` of the
+/// step (≈ `C ΔT`, `C = ∂f/∂u`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputNoiseScaling {
+    /// `Q = C W Cᵀ ΔT²`: consistent when `W` holds per-sample variances (erratum 3 of the
+    /// reference paper).
+    #[default]
+    DtSquared,
+    /// `Q = C W Cᵀ ΔT`: the paper's eq. 29 as printed (1/ΔT times larger).
+    Dt,
+}
+
+/// Process noise: from input (sensor) noise through `∂f/∂u`, plus an optional additive
+/// white-noise density in the tangent space.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProcessNoise<const U: usize, const D: usize> {
+    /// Variances of the input noise per sample (`W_u`), or `None`.
+    pub input: Option<SMatrix<f64, U, U>>,
+    /// How `W_u` is scaled with the step.
+    pub scaling: InputNoiseScaling,
+    /// Continuous-time noise density in the model's tangent space (`Q += Q_c ΔT`), or `None`.
+    pub additive_density: Option<SMatrix<f64, D, D>>,
+}
+
+impl<const U: usize, const D: usize> ProcessNoise<U, D> {
+    /// Process noise from input variances `W_u` only, consistently scaled.
+    pub fn from_inputs(input_variance: SMatrix<f64, U, U>) -> Self {
+        Self {
+            input: Some(input_variance),
+            scaling: InputNoiseScaling::DtSquared,
+            additive_density: None,
+        }
+    }
+
+    /// Additive noise only: density `Q_c` in the tangent space.
+    pub fn additive(density: SMatrix<f64, D, D>) -> Self {
+        Self {
+            input: None,
+            scaling: InputNoiseScaling::DtSquared,
+            additive_density: Some(density),
+        }
+    }
+
+    /// The same noise with another input scaling.
+    pub fn with_scaling(mut self, scaling: InputNoiseScaling) -> Self {
+        self.scaling = scaling;
+        self
+    }
+}
+
+/// The numerical policy of the Kalman engines.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct KalmanConfig {
+    /// Covariance update form.
+    pub update: CovarianceUpdate,
+    /// χ² gate: reject a measurement whose NIS exceeds the χ²(M) quantile of this
+    /// probability (e.g. 0.9999). `None` accepts everything.
+    pub gate_probability: Option<f64>,
+    /// When to project the state onto its manifold.
+    pub normalization: Normalization,
+    /// Apply the reset Jacobian to the covariance after injecting an error-state correction
+    /// (error-state engines only).
+    pub reset_covariance: bool,
+}
+
+impl Default for KalmanConfig {
+    fn default() -> Self {
+        Self {
+            update: CovarianceUpdate::Joseph,
+            gate_probability: None,
+            normalization: Normalization::Always,
+            reset_covariance: true,
+        }
+    }
+}

@@ -1,0 +1,56 @@
+//! The framework's error type: every failure is a value, never a panic.
+
+use thiserror::Error;
+
+/// What can go wrong inside an engine step. A step that fails leaves the filter as it was.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum FilterError {
+    /// An input, measurement or computed quantity holds NaN or ±∞.
+    #[error("non-finite value in {what} at index {index}")]
+    NonFinite {
+        /// Which quantity (e.g. "input u", "measurement z", "predicted state").
+        what: &'static str,
+        /// The first offending element (row-major for matrices).
+        index: usize,
+    },
+    /// A matrix that must be symmetric positive definite is not (its Cholesky failed).
+    #[error("{which} is not positive definite")]
+    NotPositiveDefinite {
+        /// Which matrix (e.g. "innovation covariance S").
+        which: &'static str,
+    },
+    /// A time step that is negative or not finite.
+    #[error("invalid time step dt = {dt} s: it must be finite and non-negative")]
+    InvalidStep {
+        /// The offending step.
+        dt: f64,
+    },
+    /// A measurement or step stamped before the filter's current time.
+    #[error("time went backwards: filter is at t = {now} s, got t = {at} s")]
+    TimeWentBackwards {
+        /// The filter's time.
+        now: f64,
+        /// The requested time.
+        at: f64,
+    },
+    /// A configuration value outside its domain.
+    #[error("invalid configuration: {what}")]
+    InvalidConfig {
+        /// What is wrong, in words.
+        what: String,
+    },
+}
+
+/// Shorthand for results of engine operations.
+pub type Result<T> = std::result::Result<T, FilterError>;
+
+/// Returns `NonFinite { what, index }` for the first non-finite element of `values`.
+pub(crate) fn check_finite<'a>(
+    what: &'static str,
+    values: impl IntoIterator<Item = &'a f64>,
+) -> Result<()> {
+    match values.into_iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(FilterError::NonFinite { what, index }),
+        None => Ok(()),
+    }
+}

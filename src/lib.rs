@@ -1,0 +1,36 @@
+//! # fusekit
+//!
+//! A state-estimation framework. Models are written once, generic over a [`Scalar`];
+//! forward-mode dual numbers ([`Dual`]) give their exact Jacobians, so nobody writes a
+//! Jacobian by hand. Engines — the [`Ekf`], the error-state [`Eskf`] — share one
+//! interface, [`Filter`], and run the same models.
+//!
+//! The layers, in the direction data flows:
+//! - [`scalar`], [`dual`], [`autodiff`]: the generic scalar, dual numbers, Jacobian helpers;
+//! - [`model`], [`manifold`]: process / measurement models and state spaces with `⊞`/`⊟`;
+//! - [`engine`]: the filters and their numerical policy;
+//! - [`stats`]: NEES/NIS and χ² bounds; [`testing`]: the conformance suite for user models.
+#![deny(missing_docs)]
+
+pub mod autodiff;
+pub mod dual;
+pub mod engine;
+pub mod error;
+pub mod manifold;
+pub mod model;
+pub mod scalar;
+pub mod stats;
+pub mod testing;
+
+pub use dual::Dual;
+pub use engine::{
+    CovarianceUpdate, Ekf, Eskf, Filter, Innovation, InputNoiseScaling, Kalman, KalmanConfig,
+    Normalization, ProcessNoise,
+};
+pub use error::FilterError;
+pub use manifold::{Euclidean, QuaternionBlock, StateSpace};
+pub use model::{
+    Continuous, Discrete, DiscreteProcessModel, Integrator, MeasurementModel, ProcessModel,
+    Propagator, Transition,
+};
+pub use scalar::Scalar;

@@ -1,0 +1,215 @@
+//! State spaces with a manifold structure: `x ⊞ δ` and `y ⊟ x`.
+//!
+//! A state lives in an ambient vector of size `N`; corrections and errors live in a tangent
+//! space of size `D`. Euclidean states have `D = N`, `⊞ = +`, `⊟ = −`. A unit quaternion
+//! block of four ambient elements has a three-element tangent (a rotation vector). Both
+//! operations are generic over the scalar so that engines differentiate through them:
+//! error-state Jacobians come from autodiff through `⊞`, never by hand.
+
+use nalgebra::{SVector, Vector3, Vector4};
+
+use crate::scalar::Scalar;
+
+/// A state space: how to apply a tangent correction and how to take a difference.
+///
+/// Laws (checked by [`crate::testing::check_state_space`]):
+/// `x ⊞ 0 = x`, `(x ⊞ δ) ⊟ x = δ` for small `δ`, `x ⊞ (y ⊟ x) = y`.
+pub trait StateSpace<const N: usize, const D: usize> {
+    /// True when `⊞` is plain addition (lets engines skip needless work).
+    const EUCLIDEAN: bool = false;
+
+    /// `x ⊞ delta`.
+    fn plus<S: Scalar>(&self, x: &SVector<S, N>, delta: &SVector<S, D>) -> SVector<S, N>;
+
+    /// `y ⊟ x`: the tangent vector that takes `x` to `y`.
+    fn minus<S: Scalar>(&self, y: &SVector<S, N>, x: &SVector<S, N>) -> SVector<S, D>;
+
+    /// Projects a state back onto the manifold (e.g. renormalises a quaternion).
+    fn normalize(&self, _x: &mut SVector<f64, N>) {}
+}
+
+/// The Euclidean space ℝᴺ.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Euclidean;
+
+impl<const N: usize> StateSpace<N, N> for Euclidean {
+    const EUCLIDEAN: bool = true;
+
+    fn plus<S: Scalar>(&self, x: &SVector<S, N>, delta: &SVector<S, N>) -> SVector<S, N> {
+        x + delta
+    }
+
+    fn minus<S: Scalar>(&self, y: &SVector<S, N>, x: &SVector<S, N>) -> SVector<S, N> {
+        y - x
+    }
+}
+
+/// A Euclidean state with one unit quaternion (Hamilton, scalar first) at ambient index
+/// `AT..AT + 4`. The tangent has `D = N − 1` elements: the ambient ones before the
+/// quaternion, a rotation vector `δθ` at `AT..AT + 3`, then the rest.
+///
+/// The perturbation is local (right): `q ⊞ δθ = q ⊗ Exp(δθ)`, so `δθ` is an attitude error in
+/// the frame the quaternion rotates *from* (body axes for a body→navigation quaternion).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct QuaternionBlock<const AT: usize>;
+
+impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D> for QuaternionBlock<AT> {
+    fn plus<S: Scalar>(&self, x: &SVector<S, N>, delta: &SVector<S, D>) -> SVector<S, N> {
+        const { assert!(D + 1 == N && AT + 4 <= N, "QuaternionBlock needs D = N - 1") };
+        let mut out = *x;
+        for i in 0..AT {
+            out[i] = x[i] + delta[i];
+        }
+        for i in AT + 4..N {
+            out[i] = x[i] + delta[i - 1];
+        }
+        let q = quat_normalize(&Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]));
+        let dq = quat_exp(&Vector3::new(delta[AT], delta[AT + 1], delta[AT + 2]));
+        let q = quat_mul(&q, &dq);
+        for k in 0..4 {
+            out[AT + k] = q[k];
+        }
+        out
+    }
+
+    fn minus<S: Scalar>(&self, y: &SVector<S, N>, x: &SVector<S, N>) -> SVector<S, D> {
+        const { assert!(D + 1 == N && AT + 4 <= N, "QuaternionBlock needs D = N - 1") };
+        let mut out = SVector::<S, D>::zeros();
+        for i in 0..AT {
+            out[i] = y[i] - x[i];
+        }
+        for i in AT + 4..N {
+            out[i - 1] = y[i] - x[i];
+        }
+        let qx = quat_normalize(&Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]));
+        let qy = quat_normalize(&Vector4::new(y[AT], y[AT + 1], y[AT + 2], y[AT + 3]));
+        let dtheta = quat_log(&quat_mul(&quat_conj(&qx), &qy));
+        for k in 0..3 {
+            out[AT + k] = dtheta[k];
+        }
+        out
+    }
+
+    fn normalize(&self, x: &mut SVector<f64, N>) {
+        let n = (x[AT].powi(2) + x[AT + 1].powi(2) + x[AT + 2].powi(2) + x[AT + 3].powi(2)).sqrt();
+        if n > 0.0 && n.is_finite() {
+            for k in 0..4 {
+                x[AT + k] /= n;
+            }
+        }
+    }
+}
+
+/// Hamilton product `a ⊗ b` of quaternions stored scalar first.
+pub fn quat_mul<S: Scalar>(a: &Vector4<S>, b: &Vector4<S>) -> Vector4<S> {
+    Vector4::new(
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    )
+}
+
+/// Conjugate (the inverse of a unit quaternion).
+pub fn quat_conj<S: Scalar>(q: &Vector4<S>) -> Vector4<S> {
+    Vector4::new(q[0], -q[1], -q[2], -q[3])
+}
+
+/// `q / |q|`.
+pub fn quat_normalize<S: Scalar>(q: &Vector4<S>) -> Vector4<S> {
+    q / q.dot(q).sqrt()
+}
+
+/// Exponential map: the unit quaternion of rotation vector `v` (angle `|v|` about `v/|v|`).
+///
+/// Below a tiny angle a Taylor series is used, so derivatives at `v = 0` are exact.
+pub fn quat_exp<S: Scalar>(v: &Vector3<S>) -> Vector4<S> {
+    let theta2 = v.dot(v);
+    if theta2.re() < 1e-12 {
+        // cos(θ/2) ≈ 1 − θ²/8, sin(θ/2)/θ ≈ ½ − θ²/48
+        let w = S::one() - theta2 / 8.0;
+        let s = (S::one() - theta2 / 24.0) * 0.5;
+        Vector4::new(w, v[0] * s, v[1] * s, v[2] * s)
+    } else {
+        let theta = theta2.sqrt();
+        let (sin, cos) = (theta * 0.5).sin_cos();
+        let s = sin / theta;
+        Vector4::new(cos, v[0] * s, v[1] * s, v[2] * s)
+    }
+}
+
+/// Logarithm map of a unit quaternion: the shortest rotation vector (angle ≤ π).
+pub fn quat_log<S: Scalar>(q: &Vector4<S>) -> Vector3<S> {
+    // q and −q are the same rotation: take the one with a non-negative scalar part.
+    let q = if q[0].re() < 0.0 { -q } else { *q };
+    let v = Vector3::new(q[1], q[2], q[3]);
+    let n2 = v.dot(&v);
+    if n2.re() < 1e-12 {
+        // θ/sin(θ/2) · v ≈ (2/w)(1 − |v|²/(3w²)) v for small |v|
+        let w = q[0];
+        let k = (S::one() - n2 / (w * w * 3.0)) * 2.0 / w;
+        v * k
+    } else {
+        let n = n2.sqrt();
+        let theta = n.atan2(q[0]) * 2.0;
+        v * (theta / n)
+    }
+}
+
+/// Direction cosine matrix of a unit quaternion (rotates vectors from the quaternion's
+/// source frame to its target frame, e.g. body → NED).
+pub fn quat_to_dcm<S: Scalar>(q: &Vector4<S>) -> nalgebra::Matrix3<S> {
+    let (a, b, c, d) = (q[0], q[1], q[2], q[3]);
+    let two = S::from_f64(2.0);
+    nalgebra::Matrix3::new(
+        a * a + b * b - c * c - d * d,
+        two * (b * c - a * d),
+        two * (b * d + a * c),
+        two * (b * c + a * d),
+        a * a - b * b + c * c - d * d,
+        two * (c * d - a * b),
+        two * (b * d - a * c),
+        two * (c * d + a * b),
+        a * a - b * b - c * c + d * d,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::SVector;
+
+    #[test]
+    fn exp_log_round_trip() {
+        for v in [
+            Vector3::new(0.3, -0.2, 1.1),
+            Vector3::new(1e-8, 0.0, -2e-8),
+            Vector3::new(0.0, 3.0, 0.0),
+        ] {
+            let back = quat_log(&quat_exp(&v));
+            assert!((back - v).norm() < 1e-12, "{v:?} -> {back:?}");
+        }
+    }
+
+    #[test]
+    fn quaternion_block_plus_minus() {
+        let sp = QuaternionBlock::<1>;
+        let q = quat_exp(&Vector3::new(0.4, 0.1, -0.7));
+        let x = SVector::<f64, 6>::from_column_slice(&[5.0, q[0], q[1], q[2], q[3], -1.0]);
+        let d = SVector::<f64, 5>::from_column_slice(&[0.5, 0.01, -0.2, 0.3, 2.0]);
+        let y: SVector<f64, 6> = sp.plus(&x, &d);
+        let back: SVector<f64, 5> = sp.minus(&y, &x);
+        assert!((back - d).norm() < 1e-12);
+        let qy = Vector4::new(y[1], y[2], y[3], y[4]);
+        assert!((qy.norm() - 1.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn dcm_of_yaw() {
+        let yaw = 0.3_f64;
+        let q = Vector4::new((yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin());
+        let r = quat_to_dcm(&q);
+        let x = r * Vector3::new(1.0, 0.0, 0.0);
+        assert!((x - Vector3::new(yaw.cos(), yaw.sin(), 0.0)).norm() < 1e-15);
+    }
+}
