@@ -1,2 +1,5 @@
-//! Reference models for fusekit.
+//! Reference models for fusekit: the WGS-84 earth, the paper's 16-state quaternion INS and
+//! GPS models, the RD-08 6-DOF truth simulation, sensor simulation, and the RD-08 scenario.
 #![deny(missing_docs)]
+
+pub mod earth;
