@@ -439,7 +439,11 @@ mod tests {
             (d.recip(), -1.0 / (x * x)),
         ];
         for (i, (got, want)) in cases.iter().enumerate() {
-            assert!(close(got.eps[0], *want), "case {i}: {} vs {want}", got.eps[0]);
+            assert!(
+                close(got.eps[0], *want),
+                "case {i}: {} vs {want}",
+                got.eps[0]
+            );
         }
     }
 

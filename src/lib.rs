@@ -24,8 +24,8 @@ pub mod testing;
 
 pub use dual::Dual;
 pub use engine::{
-    CovarianceUpdate, Ekf, Eskf, Filter, Innovation, InputNoiseScaling, Kalman, KalmanConfig,
-    Normalization, ProcessNoise,
+    CholeskyRepair, CovarianceUpdate, Ekf, Eskf, Filter, Innovation, InputNoiseScaling, Kalman,
+    KalmanConfig, Normalization, ProcessNoise, SigmaPoints, Ukf, UkfConfig,
 };
 pub use error::FilterError;
 pub use manifold::{Euclidean, QuaternionBlock, StateSpace};

@@ -6,7 +6,11 @@
 //! operations are generic over the scalar so that engines differentiate through them:
 //! error-state Jacobians come from autodiff through `⊞`, never by hand.
 
-use nalgebra::{SVector, Vector3, Vector4};
+use nalgebra::{SMatrix, SVector, Vector3, Vector4};
+
+use crate::autodiff::jacobian;
+use crate::dual::Dual;
+use crate::scalar::lift;
 
 use crate::scalar::Scalar;
 
@@ -98,6 +102,27 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D> for Quate
             }
         }
     }
+}
+
+/// `∂[(x ⊞_from δ) ⊟_to x]/∂δ` at `δ = 0`, by autodiff: maps tangent vectors of space
+/// `from` (size `A`) at `x` to tangent vectors of space `to` (size `B`).
+///
+/// With `from = Euclidean` it turns an ambient covariance into a tangent one,
+/// `P_D = J P_N Jᵀ`; with `to = Euclidean`, the reverse.
+pub fn chart_jacobian<F, T, const N: usize, const A: usize, const B: usize>(
+    from: &F,
+    to: &T,
+    x: &SVector<f64, N>,
+) -> SMatrix<f64, B, A>
+where
+    F: StateSpace<N, A> + ?Sized,
+    T: StateSpace<N, B> + ?Sized,
+{
+    jacobian(&SVector::<f64, A>::zeros(), |d| {
+        let xd = lift::<Dual<A>, N>(x);
+        to.minus(&from.plus(&xd, d), &xd)
+    })
+    .1
 }
 
 /// Hamilton product `a ⊗ b` of quaternions stored scalar first.

@@ -30,15 +30,19 @@ use crate::scalar::Scalar;
 /// ```
 pub trait ProcessModel<const N: usize, const U: usize> {
     /// The time derivative of the state.
-    fn derivative<S: Scalar>(&self, x: &SVector<S, N>, u: &SVector<S, U>, t: f64)
-        -> SVector<S, N>;
+    fn derivative<S: Scalar>(&self, x: &SVector<S, N>, u: &SVector<S, U>, t: f64) -> SVector<S, N>;
 }
 
 /// A discrete-time process model `x⁺ = φ(x, u, t, Δt)`.
 pub trait DiscreteProcessModel<const N: usize, const U: usize> {
     /// The state after a step `dt` from `t` with input `u`.
-    fn step<S: Scalar>(&self, x: &SVector<S, N>, u: &SVector<S, U>, t: f64, dt: f64)
-        -> SVector<S, N>;
+    fn step<S: Scalar>(
+        &self,
+        x: &SVector<S, N>,
+        u: &SVector<S, U>,
+        t: f64,
+        dt: f64,
+    ) -> SVector<S, N>;
 }
 
 /// A measurement model `z = h(x) + v`, `v ~ N(0, R)`, with measurement size `M`.

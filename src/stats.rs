@@ -26,7 +26,10 @@ pub fn chi2_mean_bounds(confidence: f64, dof: usize, runs: usize) -> (f64, f64) 
 }
 
 /// Normalised squared error `eᵀ P⁻¹ e`, or `None` when `P` is not positive definite.
-pub fn nees<const D: usize>(error: &SVector<f64, D>, covariance: &SMatrix<f64, D, D>) -> Option<f64> {
+pub fn nees<const D: usize>(
+    error: &SVector<f64, D>,
+    covariance: &SMatrix<f64, D, D>,
+) -> Option<f64> {
     let chol = covariance.cholesky()?;
     Some(error.dot(&chol.solve(error)))
 }

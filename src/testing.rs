@@ -19,9 +19,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use crate::autodiff::{
-    finite_difference, input_jacobian, jacobian, measurement_jacobian, state_jacobian,
-};
+use crate::autodiff::{finite_difference, input_jacobian, jacobian, state_jacobian};
 use crate::dual::Dual;
 use crate::manifold::StateSpace;
 use crate::model::{MeasurementModel, ProcessModel};
@@ -187,19 +185,21 @@ where
         }
         let fx = state_jacobian(model, x, u, *t);
         let fx_fd = finite_difference(x, |xp| model.derivative(xp, u, *t));
-        report.worst_state_jacobian_error =
-            report.worst_state_jacobian_error.max(compare(i, "df/dx", &fx, &fx_fd, tol)?);
+        report.worst_state_jacobian_error = report
+            .worst_state_jacobian_error
+            .max(compare(i, "df/dx", &fx, &fx_fd, tol)?);
         let fu = input_jacobian(model, x, u, *t);
         let fu_fd = finite_difference(u, |up| model.derivative(x, up, *t));
-        report.worst_input_jacobian_error =
-            report.worst_input_jacobian_error.max(compare(i, "df/du", &fu, &fu_fd, tol)?);
+        report.worst_input_jacobian_error = report
+            .worst_input_jacobian_error
+            .max(compare(i, "df/du", &fu, &fu_fd, tol)?);
         report.samples += 1;
     }
     Ok(report)
 }
 
-/// Checks a measurement model at sample states: finite outputs and `R`, and ∂h/∂x from
-/// autodiff against central differences.
+/// Checks a measurement model at sample states: finite outputs and `R`, dual values equal
+/// to f64 values, and ∂h/∂x from autodiff against central differences.
 pub fn check_measurement_model<H, const N: usize, const M: usize>(
     model: &H,
     samples: &[SVector<f64, N>],
@@ -225,10 +225,23 @@ where
                 index,
             });
         }
-        let hx = measurement_jacobian(model, x);
+        // Engines evaluate h with duals: its value must be what the f64 path gives.
+        let (dual_value, hx) = jacobian(x, |xd| model.measure(xd));
+        for index in 0..M {
+            if (dual_value[index] - z[index]).abs() > 1e-12 * (1.0 + z[index].abs()) {
+                return Err(ConformanceError::ValueMismatch {
+                    sample: i,
+                    what: "h(x)",
+                    index,
+                    dual: dual_value[index],
+                    plain: z[index],
+                });
+            }
+        }
         let hx_fd = finite_difference(x, |xp| model.measure(xp));
-        report.worst_state_jacobian_error =
-            report.worst_state_jacobian_error.max(compare(i, "dh/dx", &hx, &hx_fd, tol)?);
+        report.worst_state_jacobian_error = report
+            .worst_state_jacobian_error
+            .max(compare(i, "dh/dx", &hx, &hx_fd, tol)?);
         report.samples += 1;
     }
     Ok(report)

@@ -3,12 +3,12 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use super::linearize::{chart_change, process_noise, step_jacobians};
+use super::linearize::{process_noise, step_jacobians};
 use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
 use crate::dual::Dual;
 use crate::error::{check_finite, FilterError, Result};
-use crate::manifold::{Euclidean, StateSpace};
+use crate::manifold::{chart_jacobian, Euclidean, StateSpace};
 use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
 use crate::stats::chi2_quantile;
@@ -204,11 +204,7 @@ where
         Ok(())
     }
 
-    fn update<H, const M: usize>(
-        &mut self,
-        model: &H,
-        z: &SVector<f64, M>,
-    ) -> Result<Innovation<M>>
+    fn update<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>
     where
         H: MeasurementModel<N, M>,
     {
@@ -276,7 +272,7 @@ where
     }
 
     fn covariance(&self) -> SMatrix<f64, D, D> {
-        let j: SMatrix<f64, D, K> = chart_change(&self.chart, &self.space, &self.x);
+        let j: SMatrix<f64, D, K> = chart_jacobian(&self.chart, &self.space, &self.x);
         j * self.p * j.transpose()
     }
 }

@@ -5,7 +5,7 @@ use nalgebra::{SMatrix, SVector};
 use crate::autodiff::jacobian;
 use crate::dual::Dual;
 use crate::engine::{InputNoiseScaling, ProcessNoise};
-use crate::manifold::StateSpace;
+use crate::manifold::{chart_jacobian, StateSpace};
 use crate::model::{Propagator, Transition};
 use crate::scalar::lift;
 
@@ -31,10 +31,7 @@ where
         let moved = propagator.linearization_map(&chart.plus(&lift(x), d), &lift(u), t, dt);
         chart.minus(&moved, &lift::<Dual<K>, N>(&center))
     });
-    let (_, g) = jacobian(u, |ud| {
-        let moved = propagator.linearization_map(&lift(x), ud, t, dt);
-        chart.minus(&moved, &lift::<Dual<U>, N>(&center))
-    });
+    let g = input_jacobian_in_chart(propagator, chart, x, u, t, dt);
     let phi = match propagator.transition() {
         Transition::FirstOrder | Transition::ExactStep => phi,
         Transition::SecondOrder => {
@@ -46,20 +43,24 @@ where
     (phi, g)
 }
 
-/// `∂[(x ⊞_from δ) ⊟_to x]/∂δ` at `δ = 0`: maps tangent vectors of chart `from` (size `A`)
-/// to chart `to` (size `B`) at `x`.
-pub(crate) fn chart_change<F, T, const N: usize, const A: usize, const B: usize>(
-    from: &F,
-    to: &T,
+/// `G = ∂x⁺/∂u` (`K×U`) of one step in chart `C` around `x` (what [`step_jacobians`]
+/// returns as its second part, without Φ).
+pub(crate) fn input_jacobian_in_chart<P, C, const N: usize, const K: usize, const U: usize>(
+    propagator: &P,
+    chart: &C,
     x: &SVector<f64, N>,
-) -> SMatrix<f64, B, A>
+    u: &SVector<f64, U>,
+    t: f64,
+    dt: f64,
+) -> SMatrix<f64, K, U>
 where
-    F: StateSpace<N, A>,
-    T: StateSpace<N, B>,
+    P: Propagator<N, U>,
+    C: StateSpace<N, K>,
 {
-    jacobian(&SVector::<f64, A>::zeros(), |d| {
-        let xd = lift::<Dual<A>, N>(x);
-        to.minus(&from.plus(&xd, d), &xd)
+    let center = propagator.linearization_map(x, u, t, dt);
+    jacobian(u, |ud| {
+        let moved = propagator.linearization_map(&lift(x), ud, t, dt);
+        chart.minus(&moved, &lift::<Dual<U>, N>(&center))
     })
     .1
 }
@@ -85,7 +86,7 @@ where
         }
     }
     if let Some(qc) = &noise.additive_density {
-        let l: SMatrix<f64, K, D> = chart_change(space, chart, x);
+        let l: SMatrix<f64, K, D> = chart_jacobian(space, chart, x);
         q += l * qc * l.transpose() * dt;
     }
     q

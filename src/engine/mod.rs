@@ -4,6 +4,7 @@
 //!   16-state EKF), covariance `N×N`.
 //! - [`Eskf`]: the error-state (multiplicative) EKF: nominal state propagated by the model,
 //!   covariance `D×D` in the tangent space, corrections injected with `⊞`, covariance reset.
+//! - [`Ukf`]: the unscented filter on the manifold (sigma points mapped with `⊞`).
 //!
 //! Both are [`Kalman`] with a different *chart* (the coordinates the covariance lives in),
 //! so they share every line of the predict and update. All Jacobians — `Φ`, `G`, `H`, the
@@ -11,8 +12,10 @@
 
 mod kalman;
 mod linearize;
+mod ukf;
 
 pub use kalman::{Ekf, Eskf, Kalman};
+pub use ukf::{CholeskyRepair, SigmaPoints, SigmaWeights, Ukf, UkfConfig};
 
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,175 @@
+//! The paper's 16-state quaternion INS (eqs. 1–16, with errata 1 and 2 fixed) and its GPS
+//! measurement model (eq. 31).
+//!
+//! State `x = [v_N, v_E, v_D, φ, λ, h, q0, q1, q2, q3, b_gx, b_gy, b_gz, b_ax, b_ay, b_az]`
+//! (m/s, rad, rad, m, body→NED Hamilton quaternion scalar first, rad/s, m/s²);
+//! input `u = [p̃, q̃, r̃, f̃x, f̃y, f̃z]`: gyro rates ω_ib (rad/s) and specific force
+//! (m/s²) in body axes (x toward the nose, y right, z down).
+//!
+//! The model is generic over the scalar: its Jacobians F = ∂f/∂x and C = ∂f/∂u come from
+//! autodiff. Its state space is [`InsSpace`]: Euclidean but for the quaternion, whose
+//! tangent is a body-frame rotation vector (15 tangent coordinates).
+
+use fusekit::manifold::{quat_mul, QuaternionBlock};
+use fusekit::{MeasurementModel, ProcessModel, Scalar};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
+use serde::{Deserialize, Serialize};
+
+use crate::earth::{earth_rate_ned, normal_gravity, radii, transport_rate_ned};
+
+/// Ambient state size.
+pub const NX: usize = 16;
+/// Tangent (error-state) size.
+pub const NE: usize = 15;
+/// Input size (gyro + accelerometer).
+pub const NU: usize = 6;
+/// GPS measurement size.
+pub const NZ: usize = 3;
+
+/// Index of `v_N` (velocity block `0..3`).
+pub const VEL: usize = 0;
+/// Index of `φ` (position block `3..6`: φ, λ, h).
+pub const POS: usize = 3;
+/// Index of `q0` (quaternion block `6..10`).
+pub const QUAT: usize = 6;
+/// Index of `b_gx` (gyro bias block `10..13`).
+pub const GYRO_BIAS: usize = 10;
+/// Index of `b_ax` (accelerometer bias block `13..16`).
+pub const ACCEL_BIAS: usize = 13;
+
+/// The INS state space: Euclidean with a unit quaternion at index 6.
+pub type InsSpace = QuaternionBlock<QUAT>;
+
+/// The 16-state strapdown INS mechanization in NED (the paper's process model).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Ins;
+
+impl Ins {
+    /// The body→NED rotation of state `x`, from its quaternion scaled to unit norm (so that
+    /// a quaternion slightly off the unit sphere does not scale the specific force, and the
+    /// norm direction stays decoupled from velocity in F).
+    pub fn dcm<S: Scalar>(x: &SVector<S, NX>) -> Matrix3<S> {
+        let q = quaternion(x);
+        fusekit::manifold::quat_to_dcm(&q) / q.dot(&q)
+    }
+}
+
+/// The quaternion block of a state.
+pub fn quaternion<S: Scalar>(x: &SVector<S, NX>) -> Vector4<S> {
+    Vector4::new(x[QUAT], x[QUAT + 1], x[QUAT + 2], x[QUAT + 3])
+}
+
+impl ProcessModel<NX, NU> for Ins {
+    fn derivative<S: Scalar>(
+        &self,
+        x: &SVector<S, NX>,
+        u: &SVector<S, NU>,
+        _t: f64,
+    ) -> SVector<S, NX> {
+        let v = Vector3::new(x[VEL], x[VEL + 1], x[VEL + 2]);
+        let (lat, h) = (x[POS], x[POS + 2]);
+        let w_ib = Vector3::new(
+            u[0] - x[GYRO_BIAS],
+            u[1] - x[GYRO_BIAS + 1],
+            u[2] - x[GYRO_BIAS + 2],
+        );
+        let f_b = Vector3::new(
+            u[3] - x[ACCEL_BIAS],
+            u[4] - x[ACCEL_BIAS + 1],
+            u[5] - x[ACCEL_BIAS + 2],
+        );
+
+        let c_bn = Ins::dcm(x);
+        let w_ie = earth_rate_ned(lat);
+        let w_en = transport_rate_ned(lat, h, &v);
+        let g = Vector3::new(S::zero(), S::zero(), normal_gravity(lat, h));
+
+        // Erratum 1: gravity added, rotation term −(2ω_ie + ω_en) × v.
+        let v_dot = c_bn * f_b - (w_ie * S::from_f64(2.0) + w_en).cross(&v) + g;
+
+        let (rn, rm) = radii(lat);
+        let lat_dot = v[0] / (rm + h);
+        let lon_dot = v[1] / ((rn + h) * lat.cos());
+        let h_dot = -v[2];
+
+        // q̇ = ½ q ⊗ [0, ω_nb], ω_nb = ω_ib − C_n2b (ω_ie + ω_en)  (eqs. 12–13)
+        let w_nb = w_ib - c_bn.transpose() * (w_ie + w_en);
+        let q_dot = quat_mul(
+            &quaternion(x),
+            &Vector4::new(S::zero(), w_nb[0], w_nb[1], w_nb[2]),
+        ) * S::from_f64(0.5);
+
+        let mut dx = SVector::<S, NX>::zeros();
+        dx[VEL] = v_dot[0];
+        dx[VEL + 1] = v_dot[1];
+        dx[VEL + 2] = v_dot[2];
+        dx[POS] = lat_dot;
+        dx[POS + 1] = lon_dot;
+        dx[POS + 2] = h_dot;
+        for k in 0..4 {
+            dx[QUAT + k] = q_dot[k];
+        }
+        // Biases are random constants (eqs. 15–16): their rows stay zero.
+        dx
+    }
+}
+
+/// GPS position fix `z = [φ, λ, h]` (rad, rad, m) with independent noise (eqs. 28, 31).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gps {
+    /// 1σ noise of `[φ, λ, h]` in rad, rad, m.
+    pub sigma: [f64; 3],
+}
+
+impl Gps {
+    /// A GPS with noise given in degrees (lat, lon) and metres (height), as Table 2 does.
+    pub fn from_degrees(sigma_lat_deg: f64, sigma_lon_deg: f64, sigma_h_m: f64) -> Self {
+        Self {
+            sigma: [
+                sigma_lat_deg.to_radians(),
+                sigma_lon_deg.to_radians(),
+                sigma_h_m,
+            ],
+        }
+    }
+}
+
+impl MeasurementModel<NX, NZ> for Gps {
+    fn measure<S: Scalar>(&self, x: &SVector<S, NX>) -> SVector<S, NZ> {
+        SVector::<S, NZ>::new(x[POS], x[POS + 1], x[POS + 2])
+    }
+
+    fn noise(&self) -> SMatrix<f64, NZ, NZ> {
+        SMatrix::from_diagonal(&Vector3::from(self.sigma).map(|s| s * s))
+    }
+
+    /// Longitude residual wrapped to (−π, π].
+    fn residual(&self, z: &SVector<f64, NZ>, predicted: &SVector<f64, NZ>) -> SVector<f64, NZ> {
+        let mut r = z - predicted;
+        r[1] = wrap_pi(r[1]);
+        r
+    }
+}
+
+/// Wraps an angle to (−π, π].
+pub fn wrap_pi(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let w = (a + PI).rem_euclid(TAU) - PI;
+    if w == -PI {
+        PI
+    } else {
+        w
+    }
+}
+
+/// Position error in metres (north, east, down) of `(φ, λ, h)` relative to a reference
+/// `(φ₀, λ₀, h₀)`, to first order.
+pub fn position_error_ned(est: &Vector3<f64>, reference: &Vector3<f64>) -> Vector3<f64> {
+    let (rn, rm) = radii(reference[0]);
+    let h = reference[2];
+    Vector3::new(
+        (est[0] - reference[0]) * (rm + h),
+        wrap_pi(est[1] - reference[1]) * (rn + h) * reference[0].cos(),
+        -(est[2] - reference[2]),
+    )
+}

@@ -1,0 +1,162 @@
+//! Errors of an INS run against truth: RMS and final errors per block, bias-convergence
+//! times, NEES and NIS with their χ² bounds.
+
+use fusekit::manifold::{quat_conj, quat_log, quat_mul};
+use fusekit::stats::{chi2_mean_bounds, chi2_quantile, nees};
+use fusekit::StateSpace;
+use nalgebra::{SVector, Vector3};
+use serde::Serialize;
+
+use crate::ins::{
+    position_error_ned, quaternion, InsSpace, ACCEL_BIAS, GYRO_BIAS, NE, NX, POS, VEL,
+};
+use crate::scenario::{Estimate, FilterRun};
+
+/// Estimate-minus-truth errors at one time, in engineering units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StateError {
+    /// Time (s).
+    pub t: f64,
+    /// Velocity error N, E, D (m/s).
+    pub velocity: Vector3<f64>,
+    /// Position error north, east, down (m).
+    pub position: Vector3<f64>,
+    /// Attitude error: rotation vector from truth to estimate, body axes (deg).
+    pub attitude_deg: Vector3<f64>,
+    /// Gyro-bias error (rad/s).
+    pub gyro_bias: Vector3<f64>,
+    /// Accelerometer-bias error (m/s²).
+    pub accel_bias: Vector3<f64>,
+    /// NEES `(x ⊟ x̂)ᵀ P⁻¹ (x ⊟ x̂)` over the 15 tangent states (`None` if P is singular).
+    pub nees: Option<f64>,
+}
+
+/// The errors of estimate `e` against true state `truth`.
+pub fn state_error(e: &Estimate, truth: &SVector<f64, NX>) -> StateError {
+    let x = &e.x;
+    let block = |v: &SVector<f64, NX>, at: usize| Vector3::new(v[at], v[at + 1], v[at + 2]);
+    let dq = quat_mul(&quat_conj(&quaternion(truth)), &quaternion(x));
+    let tangent: SVector<f64, NE> = InsSpace::default().minus(truth, x);
+    StateError {
+        t: e.t,
+        velocity: block(x, VEL) - block(truth, VEL),
+        position: position_error_ned(&block(x, POS), &block(truth, POS)),
+        attitude_deg: quat_log(&dq).map(f64::to_degrees),
+        gyro_bias: block(x, GYRO_BIAS) - block(truth, GYRO_BIAS),
+        accel_bias: block(x, ACCEL_BIAS) - block(truth, ACCEL_BIAS),
+        nees: nees(&tangent, &e.p),
+    }
+}
+
+/// RMS (over time) and final value of each error component.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct BlockSummary {
+    /// RMS of each component.
+    pub rms: Vector3<f64>,
+    /// Final value of each component.
+    pub last: Vector3<f64>,
+}
+
+impl BlockSummary {
+    fn of(values: impl Iterator<Item = Vector3<f64>>) -> Self {
+        let (mut sum, mut n, mut last) = (Vector3::zeros(), 0usize, Vector3::zeros());
+        for v in values {
+            sum += v.component_mul(&v);
+            last = v;
+            n += 1;
+        }
+        Self {
+            rms: (sum / n.max(1) as f64).map(f64::sqrt),
+            last,
+        }
+    }
+
+    /// RMS of the error vector's norm: `sqrt(Σ rms_i²)`.
+    pub fn rms_norm(&self) -> f64 {
+        self.rms.norm()
+    }
+}
+
+/// Everything the RD-08 table reports for one run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunMetrics {
+    /// Velocity errors (m/s).
+    pub velocity: BlockSummary,
+    /// Position errors north, east, down (m).
+    pub position: BlockSummary,
+    /// Attitude errors (deg).
+    pub attitude_deg: BlockSummary,
+    /// Gyro-bias errors (rad/s).
+    pub gyro_bias: BlockSummary,
+    /// Accelerometer-bias errors (m/s²).
+    pub accel_bias: BlockSummary,
+    /// Per bias component (gx, gy, gz, ax, ay, az): the time after which its error stays
+    /// within 25 % of the true bias magnitude, or `None` if it never settles.
+    pub bias_convergence_s: [Option<f64>; 6],
+    /// Time-averaged NEES (15 dof).
+    pub mean_nees: f64,
+    /// Fraction of steps whose NEES lies inside the two-sided 95 % χ²(15) interval.
+    pub nees_in_bounds: f64,
+    /// Mean NIS over accepted GPS updates (3 dof), if any.
+    pub mean_nis: Option<f64>,
+    /// Two-sided 95 % bounds of the mean NIS for that many updates.
+    pub nis_bounds: Option<(f64, f64)>,
+    /// GPS fixes rejected by the gate.
+    pub rejected: usize,
+    /// Filter wall time (s).
+    pub wall_time_s: f64,
+    /// Wall time per IMU step (s).
+    pub time_per_step_s: f64,
+}
+
+/// Computes [`RunMetrics`] of `run` against `truth` (true 16-states on the same time grid
+/// as the estimates) with true biases `bias_magnitude` (gx..az) for the convergence test.
+pub fn run_metrics(run: &FilterRun, truth: &[SVector<f64, NX>], bias_magnitude: [f64; 6]) -> RunMetrics {
+    let errors: Vec<StateError> = run
+        .estimates
+        .iter()
+        .zip(truth)
+        .map(|(e, x)| state_error(e, x))
+        .collect();
+    let bias_convergence_s = std::array::from_fn(|k| {
+        let value = |e: &StateError| {
+            if k < 3 {
+                e.gyro_bias[k]
+            } else {
+                e.accel_bias[k - 3]
+            }
+        };
+        let tol = 0.25 * bias_magnitude[k].abs();
+        // The last time the error was outside the band; converged just after it.
+        match errors.iter().rposition(|e| value(e).abs() > tol) {
+            None => errors.first().map(|e| e.t),
+            Some(i) if i + 1 < errors.len() => Some(errors[i + 1].t),
+            Some(_) => None,
+        }
+    });
+    let (lo, hi) = (chi2_quantile(0.025, NE), chi2_quantile(0.975, NE));
+    let nees: Vec<f64> = errors.iter().filter_map(|e| e.nees).collect();
+    let accepted: Vec<f64> = run
+        .innovations
+        .iter()
+        .filter(|i| i.accepted)
+        .map(|i| i.nis)
+        .collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    RunMetrics {
+        velocity: BlockSummary::of(errors.iter().map(|e| e.velocity)),
+        position: BlockSummary::of(errors.iter().map(|e| e.position)),
+        attitude_deg: BlockSummary::of(errors.iter().map(|e| e.attitude_deg)),
+        gyro_bias: BlockSummary::of(errors.iter().map(|e| e.gyro_bias)),
+        accel_bias: BlockSummary::of(errors.iter().map(|e| e.accel_bias)),
+        bias_convergence_s,
+        mean_nees: mean(&nees),
+        nees_in_bounds: nees.iter().filter(|n| (lo..=hi).contains(*n)).count() as f64
+            / nees.len().max(1) as f64,
+        mean_nis: (!accepted.is_empty()).then(|| mean(&accepted)),
+        nis_bounds: (!accepted.is_empty()).then(|| chi2_mean_bounds(0.95, 3, accepted.len())),
+        rejected: run.rejected(),
+        wall_time_s: run.wall_time_s,
+        time_per_step_s: run.wall_time_s / run.steps.max(1) as f64,
+    }
+}

@@ -1,0 +1,396 @@
+//! The paper's RD-08 case as one serde configuration (Tables 1–3, R of eq. 28, Q of eq. 29
+//! in both variants, H of eq. 31, Joseph update), the engines that run it, and the loop that
+//! feeds them IMU and GPS data.
+//!
+//! Decisions the paper leaves open, made here and configurable:
+//! - **Initial estimate**: drawn from `N(x_true, P₀)` with the scenario's seed (quaternion
+//!   renormalised), so that the filter's initial covariance is honest and NEES meaningful.
+//!   [`InitialError::Zero`] starts at the truth instead.
+//! - **Flight analysed**: 52 s from ignition (the paper's plots), IMU 100 Hz, GPS 10 Hz.
+//! - **Quaternion norm**: renormalised after every predict and update
+//!   ([`fusekit::Normalization::Always`]); the INS model also uses `q/|q|` in its DCM.
+//! - **Without GPS**: the same engine and initial estimate, predict only (unaided INS).
+//! - **Inputs over a step**: the mean of the IMU samples at both ends of the interval, held
+//!   over the step (what an IMU that integrates over its sample interval reports).
+
+use fusekit::engine::{Ekf, Eskf};
+use fusekit::manifold::{chart_jacobian, Euclidean};
+use fusekit::{
+    Continuous, Filter, FilterError, InputNoiseScaling, Innovation, KalmanConfig,
+    MeasurementModel, ProcessNoise, StateSpace,
+};
+use nalgebra::{SMatrix, SVector, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::ins::{Gps, Ins, InsSpace, NE, NU, NX, NZ};
+use crate::sensors::{GpsFix, ImuSample, SensorConfig};
+
+/// Which estimation engine runs the INS.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EngineKind {
+    /// The paper's additive 16-state EKF.
+    #[default]
+    Ekf,
+    /// The error-state (multiplicative quaternion) EKF, 15 error states.
+    Eskf,
+}
+
+impl EngineKind {
+    /// Every engine, in display order.
+    pub const ALL: [EngineKind; 2] = [EngineKind::Ekf, EngineKind::Eskf];
+
+    /// Short name, as accepted on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            EngineKind::Ekf => "ekf",
+            EngineKind::Eskf => "eskf",
+        }
+    }
+}
+
+impl std::str::FromStr for EngineKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == s.trim().to_ascii_lowercase())
+            .ok_or_else(|| format!("unknown engine '{s}' (expected one of: ekf, eskf)"))
+    }
+}
+
+/// Which process-noise scaling of eq. 29 to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QVariant {
+    /// `Q = C W Cᵀ ΔT²`: consistent with per-sample IMU variances (erratum 3).
+    #[default]
+    Consistent,
+    /// `Q = C W Cᵀ ΔT`: eq. 29 as printed (100× larger at 100 Hz).
+    Literal,
+}
+
+impl QVariant {
+    fn scaling(self) -> InputNoiseScaling {
+        match self {
+            QVariant::Consistent => InputNoiseScaling::DtSquared,
+            QVariant::Literal => InputNoiseScaling::Dt,
+        }
+    }
+}
+
+/// How the initial estimate is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialError {
+    /// `x̂₀ ~ N(x₀, P₀)` drawn with the scenario's seed, quaternion renormalised.
+    #[default]
+    DrawnFromP0,
+    /// `x̂₀ = x₀`.
+    Zero,
+}
+
+/// Initial 1σ of the estimate (Table 3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct InitialSigma {
+    /// `σ_vN, σ_vE, σ_vD` (m/s).
+    pub velocity: [f64; 3],
+    /// `σ_φ, σ_λ` (rad), `σ_h` (m).
+    pub position: [f64; 3],
+    /// `σ_q0 … σ_q3`.
+    pub quaternion: [f64; 4],
+    /// Gyro-bias σ as a multiple of the true bias magnitude `5σ_g` (Table 3: 1).
+    pub gyro_bias_factor: f64,
+    /// Accelerometer-bias σ as a multiple of the true bias magnitude `5σ_a` (Table 3: 10).
+    pub accel_bias_factor: f64,
+}
+
+impl Default for InitialSigma {
+    fn default() -> Self {
+        Self {
+            velocity: [2.0, 5.0, 2.0],
+            position: [0.02, 0.04, 2.0],
+            quaternion: [0.2, 0.001, 0.2, 0.001],
+            gyro_bias_factor: 1.0,
+            accel_bias_factor: 10.0,
+        }
+    }
+}
+
+/// The RD-08 scenario: everything a run needs besides the vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Scenario {
+    /// Seed of the sensor noise and of the initial-estimate draw.
+    pub seed: u64,
+    /// Flight duration analysed, from ignition (s).
+    pub duration_s: f64,
+    /// The engine.
+    pub engine: EngineKind,
+    /// Process-noise variant.
+    pub q_variant: QVariant,
+    /// Numerical policy of the engine.
+    pub filter: KalmanConfig,
+    /// Initial uncertainty.
+    pub initial_sigma: InitialSigma,
+    /// How the initial estimate is chosen.
+    pub initial_error: InitialError,
+    /// Sensor models (Table 2).
+    pub sensors: SensorConfig,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            duration_s: 52.0,
+            engine: EngineKind::Ekf,
+            q_variant: QVariant::Consistent,
+            filter: KalmanConfig::default(),
+            initial_sigma: InitialSigma::default(),
+            initial_error: InitialError::DrawnFromP0,
+            sensors: SensorConfig::default(),
+        }
+    }
+}
+
+/// A scenario file that could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The TOML text does not parse or does not fit the schema.
+    #[error("scenario TOML: {0}")]
+    Toml(#[from] toml::de::Error),
+    /// A value outside its domain.
+    #[error("scenario: {0}")]
+    Invalid(String),
+}
+
+impl Scenario {
+    /// Parses a scenario from TOML; missing keys take the paper's values.
+    pub fn from_toml_str(text: &str) -> Result<Self, ScenarioError> {
+        let s: Scenario = toml::from_str(text)?;
+        if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
+            return Err(ScenarioError::Invalid(format!(
+                "duration_s = {} must be positive",
+                s.duration_s
+            )));
+        }
+        Ok(s)
+    }
+
+    /// The GPS measurement model of the sensor configuration (R of eq. 28).
+    pub fn gps_model(&self) -> Gps {
+        let s = &self.sensors.gps_sigma;
+        Gps::from_degrees(s[0], s[1], s[2])
+    }
+
+    /// Process noise: `W_u = diag(σ_g², σ_a²)` (eq. 30) with the chosen scaling.
+    pub fn process_noise(&self) -> ProcessNoise<NU, NE> {
+        let g = self.sensors.gyro_sigma_rad();
+        let a = self.sensors.accel_sigma;
+        let w = SVector::<f64, NU>::from_column_slice(&[g[0], g[1], g[2], a[0], a[1], a[2]]);
+        ProcessNoise::from_inputs(SMatrix::from_diagonal(&w.map(|s| s * s)))
+            .with_scaling(self.q_variant.scaling())
+    }
+
+    /// The initial 1σ of the 16 ambient states (Table 3).
+    pub fn initial_sigmas(&self) -> SVector<f64, NX> {
+        let s = &self.initial_sigma;
+        let bg = self.sensors.gyro_sigma_rad() * 5.0 * s.gyro_bias_factor;
+        let ba = Vector3::from(self.sensors.accel_sigma) * 5.0 * s.accel_bias_factor;
+        let mut v = SVector::<f64, NX>::zeros();
+        v.fixed_rows_mut::<3>(0).copy_from_slice(&s.velocity);
+        v.fixed_rows_mut::<3>(3).copy_from_slice(&s.position);
+        v.fixed_rows_mut::<4>(6).copy_from_slice(&s.quaternion);
+        v.fixed_rows_mut::<3>(10).copy_from(&bg);
+        v.fixed_rows_mut::<3>(13).copy_from(&ba);
+        v
+    }
+
+    /// `P₀` of the ambient 16-state (diagonal).
+    pub fn p0_ambient(&self) -> SMatrix<f64, NX, NX> {
+        SMatrix::from_diagonal(&self.initial_sigmas().map(|s| s * s))
+    }
+
+    /// The initial estimate for true initial state `x0` (see [`InitialError`]).
+    pub fn initial_estimate(&self, x0: &SVector<f64, NX>) -> SVector<f64, NX> {
+        match self.initial_error {
+            InitialError::Zero => *x0,
+            InitialError::DrawnFromP0 => {
+                // Its own stream, so the draw does not depend on how much noise the sensors used.
+                let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x1D1E_57A7_E000_0000);
+                let sig = self.initial_sigmas();
+                let mut x = *x0;
+                for i in 0..NX {
+                    let n: f64 = StandardNormal.sample(&mut rng);
+                    x[i] += sig[i] * n;
+                }
+                InsSpace::default().normalize(&mut x);
+                x
+            }
+        }
+    }
+
+    /// Builds the configured engine at `x̂₀` with `P₀` (tangent `P₀` for the error-state
+    /// engines, `J P₀ Jᵀ` with `J = ∂(x ⊟ x̂₀)/∂x`).
+    pub fn build_filter(&self, x0_hat: SVector<f64, NX>) -> Result<InsFilter, FilterError> {
+        let propagator = Continuous::new(Ins);
+        let p0 = self.p0_ambient();
+        let space = InsSpace::default();
+        Ok(match self.engine {
+            EngineKind::Ekf => InsFilter::Ekf(
+                Ekf::ekf(propagator, space, x0_hat, p0, self.process_noise(), 0.0)?
+                    .with_config(self.filter)?,
+            ),
+            EngineKind::Eskf => {
+                let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &space, &x0_hat);
+                let p0t = j * p0 * j.transpose();
+                InsFilter::Eskf(
+                    Eskf::eskf(propagator, space, x0_hat, p0t, self.process_noise(), 0.0)?
+                        .with_config(self.filter)?,
+                )
+            }
+        })
+    }
+}
+
+/// The INS with any engine, chosen at run time ([`Scenario::engine`]).
+#[derive(Debug, Clone)]
+pub enum InsFilter {
+    /// Additive EKF.
+    Ekf(Ekf<Continuous<Ins>, InsSpace, NX, NE, NU>),
+    /// Error-state EKF.
+    Eskf(Eskf<Continuous<Ins>, InsSpace, NX, NE, NU>),
+}
+
+impl Filter<NX, NE, NU> for InsFilter {
+    fn time(&self) -> f64 {
+        match self {
+            InsFilter::Ekf(f) => f.time(),
+            InsFilter::Eskf(f) => f.time(),
+        }
+    }
+    fn predict(&mut self, u: &SVector<f64, NU>, dt: f64) -> fusekit::error::Result<()> {
+        match self {
+            InsFilter::Ekf(f) => f.predict(u, dt),
+            InsFilter::Eskf(f) => f.predict(u, dt),
+        }
+    }
+    fn update<H, const M: usize>(
+        &mut self,
+        model: &H,
+        z: &SVector<f64, M>,
+    ) -> fusekit::error::Result<Innovation<M>>
+    where
+        H: MeasurementModel<NX, M>,
+    {
+        match self {
+            InsFilter::Ekf(f) => f.update(model, z),
+            InsFilter::Eskf(f) => f.update(model, z),
+        }
+    }
+    fn estimate(&self) -> SVector<f64, NX> {
+        match self {
+            InsFilter::Ekf(f) => f.estimate(),
+            InsFilter::Eskf(f) => f.estimate(),
+        }
+    }
+    fn covariance(&self) -> SMatrix<f64, NE, NE> {
+        match self {
+            InsFilter::Ekf(f) => f.covariance(),
+            InsFilter::Eskf(f) => f.covariance(),
+        }
+    }
+}
+
+/// One recorded estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// Time (s).
+    pub t: f64,
+    /// The state estimate.
+    pub x: SVector<f64, NX>,
+    /// Its tangent covariance (15×15).
+    pub p: SMatrix<f64, NE, NE>,
+}
+
+/// What a filter run produced.
+#[derive(Debug, Clone, Default)]
+pub struct FilterRun {
+    /// The estimate after each IMU step (and the initial one), on the IMU time grid.
+    pub estimates: Vec<Estimate>,
+    /// Every GPS innovation, accepted or gated.
+    pub innovations: Vec<Innovation<NZ>>,
+    /// Wall time of the filtering alone (s), recording excluded where possible.
+    pub wall_time_s: f64,
+    /// IMU steps taken.
+    pub steps: usize,
+}
+
+impl FilterRun {
+    /// GPS fixes rejected by the gate.
+    pub fn rejected(&self) -> usize {
+        self.innovations.iter().filter(|i| !i.accepted).count()
+    }
+}
+
+/// Feeds IMU samples (and, if given, GPS fixes) to `filter` up to `t_end`, recording the
+/// estimate after every IMU step. GPS fixes stamped between IMU samples are fused at their
+/// own time (the filter is propagated to the stamp with the interval's input).
+pub fn run_filter<F: Filter<NX, NE, NU>>(
+    filter: &mut F,
+    imu: &[ImuSample],
+    gps: Option<&[GpsFix]>,
+    gps_model: &Gps,
+    t_end: f64,
+) -> Result<FilterRun, FilterError> {
+    let mut run = FilterRun::default();
+    let started = std::time::Instant::now();
+    run.estimates.push(Estimate {
+        t: filter.time(),
+        x: filter.estimate(),
+        p: filter.covariance(),
+    });
+    let gps = gps.unwrap_or(&[]);
+    let mut next_fix = gps.partition_point(|f| f.t <= filter.time());
+    for pair in imu.windows(2) {
+        let (a, b) = (&pair[0], &pair[1]);
+        if b.t > t_end + 1e-9 {
+            break;
+        }
+        if a.t + 1e-9 < filter.time() {
+            continue;
+        }
+        let u = imu_input(a, b);
+        while next_fix < gps.len() && gps[next_fix].t <= b.t + 1e-9 {
+            let fix = &gps[next_fix];
+            next_fix += 1;
+            if fix.t < a.t - 1e-9 {
+                continue;
+            }
+            filter.predict_to(&u, fix.t.max(filter.time()))?;
+            let z = SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h);
+            run.innovations.push(filter.update(gps_model, &z)?);
+        }
+        filter.predict_to(&u, b.t)?;
+        run.steps += 1;
+        run.estimates.push(Estimate {
+            t: filter.time(),
+            x: filter.estimate(),
+            p: filter.covariance(),
+        });
+    }
+    run.wall_time_s = started.elapsed().as_secs_f64();
+    Ok(run)
+}
+
+/// The input held over the interval between two IMU samples: their mean.
+pub fn imu_input(a: &ImuSample, b: &ImuSample) -> SVector<f64, NU> {
+    let g = (a.gyro + b.gyro) * 0.5;
+    let f = (a.accel + b.accel) * 0.5;
+    SVector::<f64, NU>::from_column_slice(&[g[0], g[1], g[2], f[0], f[1], f[2]])
+}

@@ -1,0 +1,463 @@
+//! The unscented Kalman filter on a manifold.
+//!
+//! Sigma points are drawn in the tangent space of the model's state space and mapped with
+//! `⊞`; means are taken on the manifold by iterating `μ ← μ ⊞ Σ wᵢ (χᵢ ⊟ μ)` (so a
+//! quaternion mean is a proper rotation mean, not an average of components), covariances
+//! from the `⊟` deviations. The covariance is `D×D` in the tangent space.
+//!
+//! Cholesky failures — the top complaint of FilterPy's UKF users — are handled by a
+//! documented policy ([`CholeskyRepair`]) and counted, never a panic.
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use super::linearize::{input_jacobian_in_chart, process_noise};
+use super::{Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
+use crate::autodiff::jacobian;
+use crate::dual::Dual;
+use crate::error::{check_finite, FilterError, Result};
+use crate::manifold::StateSpace;
+use crate::model::{MeasurementModel, Propagator};
+use crate::scalar::lift;
+use crate::stats::chi2_quantile;
+
+/// How sigma points are placed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum SigmaPoints {
+    /// Van der Merwe's scaled points: `λ = α²(D + κ) − D`, `2D + 1` points.
+    Merwe {
+        /// Spread (small, e.g. 1e-3 … 1).
+        alpha: f64,
+        /// Prior knowledge of the distribution (2 is optimal for Gaussians).
+        beta: f64,
+        /// Secondary scaling (usually 0 or 3 − D).
+        kappa: f64,
+    },
+    /// Julier's original points with parameter `κ`, `2D + 1` points.
+    Julier {
+        /// `κ` (often 3 − D, which may be negative).
+        kappa: f64,
+    },
+    /// The spherical cubature rule: `2D` equally weighted points at `±√D` (always
+    /// positive weights).
+    Cubature,
+}
+
+impl Default for SigmaPoints {
+    /// Merwe with `α = 1`, `β = 2`, `κ = 0`: sigma points at `±√D σ`, a centre weight of 0
+    /// for the mean (positive weights; stable for large D).
+    fn default() -> Self {
+        SigmaPoints::Merwe {
+            alpha: 1.0,
+            beta: 2.0,
+            kappa: 0.0,
+        }
+    }
+}
+
+/// The weights and scale of a sigma-point set of dimension `d`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SigmaWeights {
+    /// Scale `c`: points at `x ⊞ (±√c Lᵢ)`.
+    pub scale: f64,
+    /// Mean weights (centre first if present).
+    pub mean: Vec<f64>,
+    /// Covariance weights.
+    pub cov: Vec<f64>,
+    /// Whether the set includes the centre point.
+    pub has_center: bool,
+}
+
+impl SigmaPoints {
+    /// The weights for tangent dimension `d`; errors when they are degenerate (`D + λ ≤ 0`).
+    pub fn weights(&self, d: usize) -> Result<SigmaWeights> {
+        let n = d as f64;
+        let (lambda, extra) = match *self {
+            SigmaPoints::Merwe { alpha, beta, kappa } => {
+                (alpha * alpha * (n + kappa) - n, 1.0 - alpha * alpha + beta)
+            }
+            SigmaPoints::Julier { kappa } => (kappa, 0.0),
+            SigmaPoints::Cubature => {
+                let w = 1.0 / (2.0 * n);
+                return Ok(SigmaWeights {
+                    scale: n,
+                    mean: vec![w; 2 * d],
+                    cov: vec![w; 2 * d],
+                    has_center: false,
+                });
+            }
+        };
+        let c = n + lambda;
+        if !(c > 0.0 && c.is_finite()) {
+            return Err(FilterError::InvalidConfig {
+                what: format!("sigma points: D + λ = {c} must be positive"),
+            });
+        }
+        let w = 1.0 / (2.0 * c);
+        let mut mean = vec![w; 2 * d + 1];
+        let mut cov = mean.clone();
+        mean[0] = lambda / c;
+        cov[0] = lambda / c + extra;
+        Ok(SigmaWeights {
+            scale: c,
+            mean,
+            cov,
+            has_center: true,
+        })
+    }
+}
+
+/// What to do when a covariance fails its Cholesky factorisation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum CholeskyRepair {
+    /// Report [`FilterError::NotPositiveDefinite`]; the filter is unchanged.
+    Error,
+    /// Symmetrise, then add `ε·mean(diag)·I` with ε = 1e-12, 1e-10, … up to `max_tries`
+    /// times; if that fails, clamp the eigenvalues at `1e-12·mean(diag)`.
+    Jitter {
+        /// How many jitter levels to try before clamping eigenvalues.
+        max_tries: u32,
+    },
+}
+
+impl Default for CholeskyRepair {
+    fn default() -> Self {
+        CholeskyRepair::Jitter { max_tries: 4 }
+    }
+}
+
+/// The UKF's numerical policy.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct UkfConfig {
+    /// Sigma-point rule.
+    pub sigma_points: SigmaPoints,
+    /// Cholesky repair policy.
+    pub repair: CholeskyRepair,
+    /// Gate and normalisation (the covariance-update form does not apply).
+    pub kalman: KalmanConfig,
+}
+
+/// The unscented Kalman filter on the model's state space `Sp` (`N` ambient, `D` tangent).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Ukf<P, Sp, const N: usize, const D: usize, const U: usize> {
+    propagator: P,
+    space: Sp,
+    x: SVector<f64, N>,
+    p: SMatrix<f64, D, D>,
+    t: f64,
+    noise: ProcessNoise<U, D>,
+    config: UkfConfig,
+    #[serde(skip)]
+    weights: Option<SigmaWeights>,
+    /// Sigma points (scratch, reused every step: no allocation in the loop).
+    #[serde(skip)]
+    points: Vec<SVector<f64, N>>,
+    #[serde(skip)]
+    deviations: Vec<SVector<f64, D>>,
+    repairs: u64,
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize> Ukf<P, Sp, N, D, U>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+{
+    /// A UKF at `x0` with tangent covariance `p0` (`D×D`) at time `t0`.
+    pub fn new(
+        propagator: P,
+        space: Sp,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, D, D>,
+        noise: ProcessNoise<U, D>,
+        t0: f64,
+    ) -> Result<Self> {
+        check_finite("initial state", x0.iter())?;
+        check_finite("initial covariance", p0.iter())?;
+        if !t0.is_finite() {
+            return Err(FilterError::InvalidConfig {
+                what: format!("initial time {t0} is not finite"),
+            });
+        }
+        let mut ukf = Self {
+            propagator,
+            space,
+            x: x0,
+            p: p0,
+            t: t0,
+            noise,
+            config: UkfConfig::default(),
+            weights: None,
+            points: Vec::new(),
+            deviations: Vec::new(),
+            repairs: 0,
+        };
+        ukf.factor(&p0)?;
+        ukf.set_weights()?;
+        Ok(ukf)
+    }
+
+    /// The same filter with another policy.
+    pub fn with_config(mut self, config: UkfConfig) -> Result<Self> {
+        if let Some(p) = config.kalman.gate_probability {
+            if !(p > 0.0 && p < 1.0) {
+                return Err(FilterError::InvalidConfig {
+                    what: format!("gate probability {p} is not in (0, 1)"),
+                });
+            }
+        }
+        self.config = config;
+        self.set_weights()?;
+        Ok(self)
+    }
+
+    /// How many times a covariance needed repair ([`CholeskyRepair`]).
+    pub fn repairs(&self) -> u64 {
+        self.repairs
+    }
+
+    /// The sigma-point weights in use.
+    pub fn weights(&self) -> Result<SigmaWeights> {
+        self.config.sigma_points.weights(D)
+    }
+
+    fn set_weights(&mut self) -> Result<()> {
+        let w = self.config.sigma_points.weights(D)?;
+        let n = w.mean.len();
+        self.points = vec![SVector::zeros(); n];
+        self.deviations = vec![SVector::zeros(); n];
+        self.weights = Some(w);
+        Ok(())
+    }
+
+    /// The lower Cholesky factor of `p`, repaired per policy. Returns the factor and
+    /// whether a repair was needed.
+    fn factor(&self, p: &SMatrix<f64, D, D>) -> Result<(SMatrix<f64, D, D>, bool)> {
+        let sym = (p + p.transpose()) * 0.5;
+        if let Some(c) = sym.cholesky() {
+            return Ok((c.l(), false));
+        }
+        let CholeskyRepair::Jitter { max_tries } = self.config.repair else {
+            return Err(FilterError::NotPositiveDefinite {
+                which: "state covariance P",
+            });
+        };
+        check_finite("state covariance P", sym.iter())?;
+        let level = (sym.trace() / D as f64).abs().max(f64::MIN_POSITIVE);
+        let mut eps = 1e-12;
+        for _ in 0..max_tries {
+            if let Some(c) = (sym + SMatrix::<f64, D, D>::identity() * (eps * level)).cholesky() {
+                return Ok((c.l(), true));
+            }
+            eps *= 100.0;
+        }
+        // Rare path: a dynamic matrix, since the fixed-size eigensolver needs dimension
+        // bounds that a generic `D` cannot state.
+        let mut eig = nalgebra::DMatrix::from_column_slice(D, D, sym.as_slice()).symmetric_eigen();
+        eig.eigenvalues.apply(|v| *v = v.max(1e-12 * level));
+        let clamped = SMatrix::<f64, D, D>::from_column_slice(eig.recompose().as_slice());
+        let c = ((clamped + clamped.transpose()) * 0.5).cholesky().ok_or(
+            FilterError::NotPositiveDefinite {
+                which: "state covariance P (after eigenvalue clamping)",
+            },
+        )?;
+        Ok((c.l(), true))
+    }
+
+    /// Fills `self.points` with sigma points of `(x, P)`; returns whether P was repaired.
+    fn draw(&mut self, x: &SVector<f64, N>, p: &SMatrix<f64, D, D>) -> Result<bool> {
+        let (l, repaired) = self.factor(p)?;
+        let w = self
+            .weights
+            .as_ref()
+            .expect("weights are set at construction");
+        let s = w.scale.sqrt();
+        let mut k = 0;
+        if w.has_center {
+            self.points[0] = *x;
+            k = 1;
+        }
+        for i in 0..D {
+            let col: SVector<f64, D> = l.column(i) * s;
+            self.points[k + i] = self.space.plus(x, &col);
+            self.points[k + D + i] = self.space.plus(x, &(-col));
+        }
+        Ok(repaired)
+    }
+
+    /// The weighted manifold mean of `self.points`, and fills `self.deviations` with
+    /// `χᵢ ⊟ μ`.
+    fn mean_of_points(&mut self) -> SVector<f64, N> {
+        let w = self
+            .weights
+            .as_ref()
+            .expect("weights are set at construction");
+        // Start from the point of largest weight (the centre if it has one).
+        let start = w
+            .mean
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(0, |(i, _)| i);
+        let mut mu = self.points[start];
+        for _ in 0..20 {
+            let mut step = SVector::<f64, D>::zeros();
+            for (pt, wi) in self.points.iter().zip(&w.mean) {
+                step += self.space.minus(pt, &mu) * *wi;
+            }
+            mu = self.space.plus(&mu, &step);
+            if step.amax() < 1e-13 {
+                break;
+            }
+        }
+        for (dev, pt) in self.deviations.iter_mut().zip(&self.points) {
+            *dev = self.space.minus(pt, &mu);
+        }
+        mu
+    }
+
+    fn gate_threshold(&self, m: usize) -> Option<f64> {
+        self.config
+            .kalman
+            .gate_probability
+            .map(|p| chi2_quantile(p, m))
+    }
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize> Filter<N, D, U> for Ukf<P, Sp, N, D, U>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+{
+    fn time(&self) -> f64 {
+        self.t
+    }
+
+    fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
+        if !(dt.is_finite() && dt >= 0.0) {
+            return Err(FilterError::InvalidStep { dt });
+        }
+        check_finite("input u", u.iter())?;
+        if dt == 0.0 {
+            return Ok(());
+        }
+        let (x0, p0) = (self.x, self.p);
+        let repaired = self.draw(&x0, &p0)?;
+        for i in 0..self.points.len() {
+            self.points[i] = self.propagator.propagate(&self.points[i], u, self.t, dt);
+        }
+        let mut x = self.mean_of_points();
+        let w = self
+            .weights
+            .as_ref()
+            .expect("weights are set at construction");
+        let mut p = SMatrix::<f64, D, D>::zeros();
+        for (dev, wc) in self.deviations.iter().zip(&w.cov) {
+            p += dev * dev.transpose() * *wc;
+        }
+        let g: SMatrix<f64, D, U> =
+            input_jacobian_in_chart(&self.propagator, &self.space, &x0, u, self.t, dt);
+        p += process_noise(&self.noise, &self.space, &self.space, &x0, &g, dt);
+        p = (p + p.transpose()) * 0.5;
+        check_finite("predicted state", x.iter())?;
+        check_finite("predicted covariance", p.iter())?;
+        if self.config.kalman.normalization == Normalization::Always {
+            self.space.normalize(&mut x);
+        }
+        self.repairs += u64::from(repaired);
+        self.x = x;
+        self.p = p;
+        self.t += dt;
+        Ok(())
+    }
+
+    fn update<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>
+    where
+        H: MeasurementModel<N, M>,
+    {
+        check_finite("measurement z", z.iter())?;
+        let r = model.noise();
+        check_finite("measurement noise R", r.iter())?;
+        let (x0, p0) = (self.x, self.p);
+        let repaired = self.draw(&x0, &p0)?;
+        let w = self
+            .weights
+            .clone()
+            .expect("weights are set at construction");
+        // Predicted measurements, averaged through the residual (angle-safe).
+        let z_ref = model.measure(&x0);
+        check_finite("predicted measurement", z_ref.iter())?;
+        let mut zs: Vec<SVector<f64, M>> = Vec::with_capacity(self.points.len());
+        let mut zbar_offset = SVector::<f64, M>::zeros();
+        for (pt, wm) in self.points.iter().zip(&w.mean) {
+            let zi = model.measure(pt);
+            zbar_offset += model.residual(&zi, &z_ref) * *wm;
+            zs.push(zi);
+        }
+        let mut s = r;
+        let mut pxz = SMatrix::<f64, D, M>::zeros();
+        let mut zdev = Vec::with_capacity(zs.len());
+        for zi in &zs {
+            zdev.push(model.residual(zi, &z_ref) - zbar_offset);
+        }
+        for ((pt, dz), wc) in self.points.iter().zip(&zdev).zip(&w.cov) {
+            let dx = self.space.minus(pt, &x0);
+            s += dz * dz.transpose() * *wc;
+            pxz += dx * dz.transpose() * *wc;
+        }
+        let s = (s + s.transpose()) * 0.5;
+        // ν = z ⊟ ẑ with ẑ = z_ref + offset.
+        let nu = model.residual(z, &z_ref) - zbar_offset;
+        check_finite("innovation", nu.iter())?;
+        let chol = s.cholesky().ok_or(FilterError::NotPositiveDefinite {
+            which: "innovation covariance S",
+        })?;
+        let nis = nu.dot(&chol.solve(&nu));
+        let mut record = Innovation {
+            t: self.t,
+            residual: nu,
+            covariance: s,
+            nis,
+            accepted: true,
+        };
+        if let Some(threshold) = self.gate_threshold(M) {
+            if !(nis <= threshold) {
+                record.accepted = false;
+                return Ok(record);
+            }
+        }
+        let gain: SMatrix<f64, D, M> = chol.solve(&pxz.transpose()).transpose();
+        let dx = gain * nu;
+        let mut x = self.space.plus(&x0, &dx);
+        let mut p = p0 - gain * s * gain.transpose();
+        if !Sp::EUCLIDEAN && self.config.kalman.reset_covariance {
+            let (_, reset) = jacobian(&SVector::<f64, D>::zeros(), |e| {
+                let moved = self
+                    .space
+                    .plus(&lift::<Dual<D>, N>(&x0), &(lift::<Dual<D>, D>(&dx) + e));
+                self.space.minus(&moved, &lift::<Dual<D>, N>(&x))
+            });
+            p = reset * p * reset.transpose();
+        }
+        p = (p + p.transpose()) * 0.5;
+        check_finite("updated state", x.iter())?;
+        check_finite("updated covariance", p.iter())?;
+        if self.config.kalman.normalization != Normalization::Never {
+            self.space.normalize(&mut x);
+        }
+        self.repairs += u64::from(repaired);
+        self.x = x;
+        self.p = p;
+        Ok(record)
+    }
+
+    fn estimate(&self) -> SVector<f64, N> {
+        self.x
+    }
+
+    fn covariance(&self) -> SMatrix<f64, D, D> {
+        self.p
+    }
+}
