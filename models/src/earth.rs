@@ -69,6 +69,7 @@ pub fn transport_rate_ned<S: Scalar>(lat: S, h: S, v_ned: &Vector3<S>) -> Vector
 }
 
 /// Rotation matrix from ECEF to NED at geodetic `lat`, `lon` (rad), eq. 6.
+#[rustfmt::skip]
 pub fn dcm_ecef_to_ned(lat: f64, lon: f64) -> Matrix3<f64> {
     let (sl, cl) = lat.sin_cos();
     let (so, co) = lon.sin_cos();
@@ -173,7 +174,11 @@ mod tests {
     #[test]
     fn geodetic_ecef_round_trip() {
         for &(lat, lon, h) in &[
-            (-23.211323f64.to_radians(), -45.859176f64.to_radians(), 641.2032),
+            (
+                -23.211323f64.to_radians(),
+                -45.859176f64.to_radians(),
+                641.2032,
+            ),
             (1.2, 3.0, 10_000.0),
             (-0.3, -2.0, -50.0),
         ] {
