@@ -421,7 +421,6 @@ fn lanes_num_dual<const N: usize, const M: usize>(
     std::array::from_fn(|r| {
         let eps = y[r]
             .eps
-            .clone()
             .unwrap_generic(nalgebra::Const::<N>, nalgebra::Const::<1>);
         (y[r].re, std::array::from_fn(|c| eps[c]))
     })
@@ -482,8 +481,8 @@ fn dual_agrees_with_num_dual_on_every_function() {
     ] {
         assert_lanes_agree(
             "everything",
-            &lanes_ours(&x, |v| everything(v)),
-            &lanes_num_dual(&x, |v| everything(v)),
+            &lanes_ours(&x, everything),
+            &lanes_num_dual(&x, everything),
         );
     }
 }
@@ -524,8 +523,8 @@ proptest! {
         let x = SVector::<f64, 4>::new(a, b, c, d);
         assert_lanes_agree(
             "everything",
-            &lanes_ours(&x, |v| everything(v)),
-            &lanes_num_dual(&x, |v| everything(v)),
+            &lanes_ours(&x, everything),
+            &lanes_num_dual(&x, everything),
         );
     }
 }

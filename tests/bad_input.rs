@@ -1,0 +1,438 @@
+//! Bad inputs are errors, never panics, and a failed (or gated) step leaves the filter
+//! exactly as it was: estimate, covariance and time compared bit for bit.
+
+use fusekit::{
+    Discrete, DiscreteProcessModel, Euclidean, Filter, FilterError, Kalman, KalmanConfig,
+    MeasurementModel, ProcessNoise, QuaternionBlock, Scalar,
+};
+use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
+
+// ---------------------------------------------------------------------------------------
+// Models
+// ---------------------------------------------------------------------------------------
+
+/// 2-D constant velocity, x = [pₓ, p_y, vₓ, v_y], u = acceleration.
+#[derive(Clone)]
+struct Cv;
+
+impl DiscreteProcessModel<4, 2> for Cv {
+    fn step<S: Scalar>(
+        &self,
+        x: &SVector<S, 4>,
+        u: &SVector<S, 2>,
+        _t: f64,
+        dt: f64,
+    ) -> SVector<S, 4> {
+        let h = 0.5 * dt * dt;
+        Vector4::new(
+            x[0] + x[2] * dt + u[0] * h,
+            x[1] + x[3] * dt + u[1] * h,
+            x[2] + u[0] * dt,
+            x[3] + u[1] * dt,
+        )
+    }
+}
+
+/// Position measurement with a configurable R.
+struct Position {
+    r: Matrix2<f64>,
+}
+
+impl MeasurementModel<4, 2> for Position {
+    fn measure<S: Scalar>(&self, x: &SVector<S, 4>) -> SVector<S, 2> {
+        Vector2::new(x[0], x[1])
+    }
+    fn noise(&self) -> Matrix2<f64> {
+        self.r
+    }
+}
+
+fn good_sensor() -> Position {
+    Position {
+        r: Matrix2::from_diagonal(&Vector2::new(1.0, 1.0)),
+    }
+}
+
+/// A model that overflows: x⁺ = exp(x)·1e300.
+struct Explodes;
+
+impl DiscreteProcessModel<4, 2> for Explodes {
+    fn step<S: Scalar>(
+        &self,
+        x: &SVector<S, 4>,
+        _u: &SVector<S, 2>,
+        _t: f64,
+        _dt: f64,
+    ) -> SVector<S, 4> {
+        x.map(|v| v.exp() * 1e300)
+    }
+}
+
+/// A measurement model that is undefined at the estimate (ln of a negative number).
+struct LogOfNegative;
+
+impl MeasurementModel<4, 1> for LogOfNegative {
+    fn measure<S: Scalar>(&self, x: &SVector<S, 4>) -> SVector<S, 1> {
+        SVector::<S, 1>::new((-x[0]).ln())
+    }
+    fn noise(&self) -> SMatrix<f64, 1, 1> {
+        SMatrix::<f64, 1, 1>::new(1.0)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Filters and bit-for-bit snapshots
+// ---------------------------------------------------------------------------------------
+
+fn x0() -> Vector4<f64> {
+    Vector4::new(10.0, -5.0, 1.0, 0.5)
+}
+
+fn p0() -> Matrix4<f64> {
+    Matrix4::from_diagonal(&Vector4::new(4.0, 4.0, 1.0, 1.0))
+}
+
+fn noise() -> ProcessNoise<2, 4> {
+    ProcessNoise::from_inputs(Matrix2::identity() * 0.1)
+}
+
+/// An EKF that has already done some work (so the covariance is not diagonal).
+fn ekf() -> impl Filter<4, 4, 2> + Clone {
+    let mut f = Kalman::ekf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0).unwrap();
+    warm_up(&mut f);
+    f
+}
+
+/// The error-state EKF on the same model.
+fn eskf() -> impl Filter<4, 4, 2> + Clone {
+    let mut f = Kalman::eskf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0).unwrap();
+    warm_up(&mut f);
+    f
+}
+
+fn warm_up<F: Filter<4, 4, 2>>(f: &mut F) {
+    f.predict(&Vector2::new(0.2, -0.1), 0.1).unwrap();
+    f.update(&good_sensor(), &Vector2::new(10.3, -4.8)).unwrap();
+    f.predict(&Vector2::new(0.0, 0.3), 0.25).unwrap();
+}
+
+/// Everything observable about a filter, as raw bits: estimate, covariance, time.
+type Snapshot = (Vec<u64>, Vec<u64>, u64);
+
+/// Takes a [`Snapshot`].
+fn snapshot<F, const N: usize, const D: usize, const U: usize>(f: &F) -> Snapshot
+where
+    F: Filter<N, D, U>,
+{
+    (
+        f.estimate().iter().map(|v| v.to_bits()).collect(),
+        f.covariance().iter().map(|v| v.to_bits()).collect(),
+        f.time().to_bits(),
+    )
+}
+
+macro_rules! unchanged_after {
+    ($filter:expr, |$f:ident| $op:expr) => {{
+        let mut $f = $filter;
+        let before = snapshot(&$f);
+        let result = $op;
+        assert_eq!(snapshot(&$f), before, "filter changed by a failed step");
+        result
+    }};
+}
+
+/// Runs the same failing operation on the EKF and the ESKF, checks it is unchanged, and
+/// returns both results.
+macro_rules! on_both {
+    (|$f:ident| $op:expr) => {{
+        let a = unchanged_after!(ekf(), |$f| $op);
+        let b = unchanged_after!(eskf(), |$f| $op);
+        [a, b]
+    }};
+}
+
+// ---------------------------------------------------------------------------------------
+// Tests
+// ---------------------------------------------------------------------------------------
+
+#[test]
+fn non_finite_input_is_rejected() {
+    for r in on_both!(|f| f.predict(&Vector2::new(f64::NAN, 0.0), 0.1)) {
+        assert_eq!(
+            r,
+            Err(FilterError::NonFinite {
+                what: "input u",
+                index: 0
+            })
+        );
+    }
+    for r in on_both!(|f| f.predict(&Vector2::new(0.0, f64::INFINITY), 0.1)) {
+        assert_eq!(
+            r,
+            Err(FilterError::NonFinite {
+                what: "input u",
+                index: 1
+            })
+        );
+    }
+    // Through predict_to as well.
+    for r in on_both!(|f| f.predict_to(&Vector2::new(f64::NEG_INFINITY, 0.0), 3.0)) {
+        assert!(matches!(
+            r,
+            Err(FilterError::NonFinite {
+                what: "input u",
+                ..
+            })
+        ));
+    }
+}
+
+#[test]
+fn non_finite_measurement_is_rejected() {
+    for z in [
+        Vector2::new(f64::NAN, 0.0),
+        Vector2::new(1.0, f64::INFINITY),
+        Vector2::new(f64::NEG_INFINITY, f64::NAN),
+    ] {
+        let index = z.iter().position(|v| !v.is_finite()).unwrap();
+        for r in on_both!(|f| f.update(&good_sensor(), &z)) {
+            assert_eq!(
+                r,
+                Err(FilterError::NonFinite {
+                    what: "measurement z",
+                    index
+                })
+            );
+        }
+    }
+}
+
+#[test]
+fn non_finite_noise_or_prediction_is_rejected() {
+    let nan_r = Position {
+        r: Matrix2::new(1.0, f64::NAN, f64::NAN, 1.0),
+    };
+    for r in on_both!(|f| f.update(&nan_r, &Vector2::new(10.0, -5.0))) {
+        assert!(matches!(
+            r,
+            Err(FilterError::NonFinite {
+                what: "measurement noise R",
+                ..
+            })
+        ));
+    }
+    for r in on_both!(|f| f.update(&LogOfNegative, &SVector::<f64, 1>::new(0.0))) {
+        assert!(matches!(r, Err(FilterError::NonFinite { .. })), "{r:?}");
+    }
+    // A model that overflows on predict.
+    let mut f = Kalman::ekf(Discrete(Explodes), Euclidean, x0(), p0(), noise(), 0.0).unwrap();
+    let before = snapshot(&f);
+    let r = f.predict(&Vector2::zeros(), 0.1);
+    assert!(matches!(r, Err(FilterError::NonFinite { .. })), "{r:?}");
+    assert_eq!(snapshot(&f), before);
+}
+
+#[test]
+fn indefinite_innovation_covariance_is_rejected() {
+    // R = diag(−10, −10): finite, but S = H P Hᵀ + R is negative definite.
+    let bad = Position {
+        r: Matrix2::from_diagonal(&Vector2::new(-10.0, -10.0)),
+    };
+    for r in on_both!(|f| f.update(&bad, &Vector2::new(10.0, -5.0))) {
+        assert_eq!(
+            r,
+            Err(FilterError::NotPositiveDefinite {
+                which: "innovation covariance S"
+            })
+        );
+    }
+    // Indefinite (one negative eigenvalue) is caught too.
+    let bad = Position {
+        r: Matrix2::new(1.0, 0.0, 0.0, -100.0),
+    };
+    for r in on_both!(|f| f.update(&bad, &Vector2::new(10.0, -5.0))) {
+        assert!(matches!(r, Err(FilterError::NotPositiveDefinite { .. })));
+    }
+}
+
+#[test]
+fn invalid_steps_are_rejected() {
+    let u = Vector2::new(0.1, 0.1);
+    for dt in [-0.1, -1e-300, f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        for r in on_both!(|f| f.predict(&u, dt)) {
+            match r {
+                Err(FilterError::InvalidStep { dt: got }) => {
+                    assert_eq!(got.to_bits(), dt.to_bits())
+                }
+                other => panic!("dt = {dt}: expected InvalidStep, got {other:?}"),
+            }
+        }
+    }
+    // predict_to a non-finite time: also an invalid step.
+    for t in [f64::NAN, f64::INFINITY] {
+        for r in on_both!(|f| f.predict_to(&u, t)) {
+            assert!(matches!(r, Err(FilterError::InvalidStep { .. })), "{r:?}");
+        }
+    }
+}
+
+#[test]
+fn predict_to_the_past_is_rejected() {
+    let u = Vector2::new(0.1, 0.1);
+    for r in on_both!(|f| {
+        let now = f.time();
+        (now, f.predict_to(&u, now - 0.05))
+    }) {
+        let (now, result) = r;
+        assert_eq!(
+            result,
+            Err(FilterError::TimeWentBackwards {
+                now,
+                at: now - 0.05
+            })
+        );
+    }
+    // Just one ulp into the past.
+    for r in on_both!(|f| f.predict_to(&u, f.time().next_down())) {
+        assert!(matches!(r, Err(FilterError::TimeWentBackwards { .. })));
+    }
+}
+
+#[test]
+fn gated_outlier_is_reported_and_ignored() {
+    let gate = KalmanConfig {
+        gate_probability: Some(0.99),
+        ..KalmanConfig::default()
+    };
+    let threshold = fusekit::stats::chi2_quantile(0.99, 2);
+    let gated = |f: &mut dyn FnMut(&Position, &Vector2<f64>) -> fusekit::Innovation<2>| {
+        let inn = f(&good_sensor(), &Vector2::new(1e4, -1e4));
+        assert!(!inn.accepted);
+        assert!(inn.nis > threshold, "NIS {} vs gate {threshold}", inn.nis);
+        assert!(inn.nis.is_finite());
+    };
+    let mut ekf = Kalman::ekf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0)
+        .unwrap()
+        .with_config(gate)
+        .unwrap();
+    warm_up(&mut ekf);
+    let mut eskf = Kalman::eskf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0)
+        .unwrap()
+        .with_config(gate)
+        .unwrap();
+    warm_up(&mut eskf);
+    let before = snapshot(&ekf);
+    gated(&mut |h, z| ekf.update(h, z).unwrap());
+    assert_eq!(snapshot(&ekf), before);
+    let before = snapshot(&eskf);
+    gated(&mut |h, z| eskf.update(h, z).unwrap());
+    assert_eq!(snapshot(&eskf), before);
+
+    // An inlier passes the same gate and does change the estimate.
+    let z = Vector2::new(ekf.estimate()[0] + 0.5, ekf.estimate()[1] - 0.3);
+    let inn = ekf.update(&good_sensor(), &z).unwrap();
+    assert!(inn.accepted && inn.nis <= threshold);
+    assert_ne!(snapshot(&ekf), before);
+}
+
+#[test]
+fn invalid_gate_probability_is_rejected() {
+    for p in [0.0, 1.0, -0.5, 1.5, f64::NAN, f64::INFINITY] {
+        let config = KalmanConfig {
+            gate_probability: Some(p),
+            ..KalmanConfig::default()
+        };
+        let f = Kalman::ekf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 0.0).unwrap();
+        assert!(
+            matches!(
+                f.with_config(config),
+                Err(FilterError::InvalidConfig { .. })
+            ),
+            "gate probability {p} accepted"
+        );
+        let f = Kalman::eskf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 0.0).unwrap();
+        assert!(matches!(
+            f.with_config(config),
+            Err(FilterError::InvalidConfig { .. })
+        ));
+    }
+}
+
+#[test]
+fn invalid_initial_conditions_are_rejected() {
+    let mut x = x0();
+    x[2] = f64::NAN;
+    assert!(matches!(
+        Kalman::ekf(Discrete(Cv), Euclidean, x, p0(), noise(), 0.0),
+        Err(FilterError::NonFinite {
+            what: "initial state",
+            index: 2
+        })
+    ));
+    let mut p = p0();
+    p[(1, 1)] = f64::INFINITY;
+    assert!(matches!(
+        Kalman::ekf(Discrete(Cv), Euclidean, x0(), p, noise(), 0.0),
+        Err(FilterError::NonFinite {
+            what: "initial covariance",
+            ..
+        })
+    ));
+    assert!(matches!(
+        Kalman::ekf(Discrete(Cv), Euclidean, x0(), -p0(), noise(), 0.0),
+        Err(FilterError::NotPositiveDefinite { .. })
+    ));
+    assert!(matches!(
+        Kalman::ekf(Discrete(Cv), Euclidean, x0(), p0(), noise(), f64::NAN),
+        Err(FilterError::InvalidConfig { .. })
+    ));
+}
+
+/// A quaternion state: x = [q (4), ω (3)], constant rate.
+struct Spin;
+
+impl DiscreteProcessModel<7, 1> for Spin {
+    fn step<S: Scalar>(
+        &self,
+        x: &SVector<S, 7>,
+        _u: &SVector<S, 1>,
+        _t: f64,
+        dt: f64,
+    ) -> SVector<S, 7> {
+        let q = nalgebra::Vector4::new(x[0], x[1], x[2], x[3]);
+        let w = nalgebra::Vector3::new(x[4], x[5], x[6]) * S::from_f64(dt);
+        let q = fusekit::manifold::quat_mul(&q, &fusekit::manifold::quat_exp(&w));
+        SVector::<S, 7>::from_column_slice(&[q[0], q[1], q[2], q[3], x[4], x[5], x[6]])
+    }
+}
+
+/// Observes the rates.
+struct Gyro;
+
+impl MeasurementModel<7, 3> for Gyro {
+    fn measure<S: Scalar>(&self, x: &SVector<S, 7>) -> SVector<S, 3> {
+        nalgebra::Vector3::new(x[4], x[5], x[6])
+    }
+    fn noise(&self) -> nalgebra::Matrix3<f64> {
+        nalgebra::Matrix3::identity() * 0.01
+    }
+}
+
+#[test]
+fn manifold_eskf_is_unchanged_by_failed_steps() {
+    let x = SVector::<f64, 7>::from_column_slice(&[1.0, 0.0, 0.0, 0.0, 0.1, -0.2, 0.3]);
+    let p = SMatrix::<f64, 6, 6>::identity() * 0.1;
+    let noise = ProcessNoise::additive(SMatrix::<f64, 6, 6>::identity() * 1e-3);
+    let mut f = Kalman::eskf(Discrete(Spin), QuaternionBlock::<0>, x, p, noise, 0.0).unwrap();
+    f.predict(&SVector::<f64, 1>::zeros(), 0.1).unwrap();
+    f.update(&Gyro, &nalgebra::Vector3::new(0.1, -0.2, 0.3))
+        .unwrap();
+    let before = snapshot(&f);
+    assert!(f.predict(&SVector::<f64, 1>::new(f64::NAN), 0.1).is_err());
+    assert!(f.predict(&SVector::<f64, 1>::zeros(), -0.1).is_err());
+    assert!(f.predict_to(&SVector::<f64, 1>::zeros(), -1.0).is_err());
+    assert!(f
+        .update(&Gyro, &nalgebra::Vector3::new(f64::NAN, 0.0, 0.0))
+        .is_err());
+    assert_eq!(snapshot(&f), before);
+}
