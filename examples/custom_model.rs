@@ -1,0 +1,300 @@
+//! # Define your own model
+//!
+//! A complete, runnable guide: a new nonlinear process model and a new measurement model
+//! in a few dozen lines, checked by the conformance suite, filtered by the EKF, and judged
+//! against the simulated truth.
+//!
+//! The target flies at constant speed and constant turn rate (the "CTRV" model of tracking)
+//! with a slowly wandering speed and turn rate. A radar at the origin measures range and
+//! bearing. The target circles the radar, so the bearing crosses ±π: the measurement model
+//! overrides [`MeasurementModel::residual`] to wrap the bearing innovation, and the run
+//! shows what happens without that override.
+//!
+//! ```text
+//! cargo run --example custom_model
+//! ```
+//!
+//! What you write is only the two `impl` blocks below — `derivative` and `measure` are
+//! generic over [`Scalar`], so the same code gives values (with `f64`) and exact Jacobians
+//! (with dual numbers). No Jacobian is written by hand anywhere in this file.
+
+use std::f64::consts::PI;
+
+use fusekit::model::rk4_step;
+use fusekit::stats::chi2_mean_bounds;
+use fusekit::testing::{check_measurement_model, check_process_model, Tolerance};
+use fusekit::{
+    Continuous, Ekf, Euclidean, Filter, Kalman, MeasurementModel, ProcessModel, ProcessNoise,
+    Scalar,
+};
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+// ---------------------------------------------------------------------------------------
+// 1. The process model: ẋ = f(x, u, t), written once for any scalar `S`.
+// ---------------------------------------------------------------------------------------
+
+/// Constant turn rate and velocity. State x = [pₓ, p_y, v, ψ, ω]: position (m), speed
+/// (m/s), heading (rad, unwrapped), turn rate (rad/s). No control input (U = 0): speed and
+/// turn rate wander as random walks, which the process noise accounts for.
+struct ConstantTurn;
+
+impl ProcessModel<5, 0> for ConstantTurn {
+    fn derivative<S: Scalar>(
+        &self,
+        x: &SVector<S, 5>,
+        _u: &SVector<S, 0>,
+        _t: f64,
+    ) -> SVector<S, 5> {
+        let (sin, cos) = x[3].sin_cos();
+        SVector::<S, 5>::from_column_slice(&[
+            x[2] * cos, // ṗₓ = v cos ψ
+            x[2] * sin, // ṗ_y = v sin ψ
+            S::zero(),  // v̇ = 0 (+ noise)
+            x[4],       // ψ̇ = ω
+            S::zero(),  // ω̇ = 0 (+ noise)
+        ])
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// 2. The measurement model: z = h(x) + v, with a residual that knows angles wrap.
+// ---------------------------------------------------------------------------------------
+
+/// Range (m) and bearing (rad, in (−π, π]) from a radar at `origin`.
+struct RangeBearing {
+    origin: Vector2<f64>,
+    sigma_range: f64,
+    sigma_bearing: f64,
+}
+
+impl MeasurementModel<5, 2> for RangeBearing {
+    fn measure<S: Scalar>(&self, x: &SVector<S, 5>) -> SVector<S, 2> {
+        let dx = x[0] - self.origin.x;
+        let dy = x[1] - self.origin.y;
+        Vector2::new((dx * dx + dy * dy).sqrt(), dy.atan2(dx))
+    }
+
+    fn noise(&self) -> Matrix2<f64> {
+        Matrix2::from_diagonal(&Vector2::new(
+            self.sigma_range.powi(2),
+            self.sigma_bearing.powi(2),
+        ))
+    }
+
+    /// z ⊟ ẑ: a bearing of +179° against a prediction of −179° is a 2° innovation, not
+    /// −358°.
+    fn residual(&self, z: &Vector2<f64>, predicted: &Vector2<f64>) -> Vector2<f64> {
+        Vector2::new(z[0] - predicted[0], wrap(z[1] - predicted[1]))
+    }
+}
+
+/// An angle in (−π, π].
+fn wrap(a: f64) -> f64 {
+    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if w == -PI {
+        PI
+    } else {
+        w
+    }
+}
+
+/// The same sensor with the default residual `z − ẑ`: what you get if you forget the wrap.
+struct UnwrappedRangeBearing<'a>(&'a RangeBearing);
+
+impl MeasurementModel<5, 2> for UnwrappedRangeBearing<'_> {
+    fn measure<S: Scalar>(&self, x: &SVector<S, 5>) -> SVector<S, 2> {
+        self.0.measure(x)
+    }
+    fn noise(&self) -> Matrix2<f64> {
+        self.0.noise()
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// 3. The scenario: truth simulation with seeded noise.
+// ---------------------------------------------------------------------------------------
+
+/// Filter step (s), measurement interval (in steps) and duration (steps).
+const DT: f64 = 0.1;
+const MEASURE_EVERY: usize = 5;
+const STEPS: usize = 1500;
+/// Random-walk densities of speed ((m/s)²/s) and turn rate ((rad/s)²/s).
+const Q_SPEED: f64 = 0.05;
+const Q_TURN: f64 = 1e-6;
+
+fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+    StandardNormal.sample(rng)
+}
+
+/// One truth sample and the measurement taken there (if any).
+struct Sample {
+    truth: SVector<f64, 5>,
+    z: Option<Vector2<f64>>,
+}
+
+/// Simulates the target (RK4 of the same model, plus random walks in v and ω) and noisy
+/// radar returns with wrapped bearings.
+fn simulate(radar: &RangeBearing, x0: SVector<f64, 5>, rng: &mut ChaCha8Rng) -> Vec<Sample> {
+    let mut x = x0;
+    let mut out = Vec::with_capacity(STEPS);
+    for k in 1..=STEPS {
+        x = rk4_step(&ConstantTurn, &x, &SVector::<f64, 0>::zeros(), 0.0, DT);
+        x[2] += (Q_SPEED * DT).sqrt() * gaussian(rng);
+        x[4] += (Q_TURN * DT).sqrt() * gaussian(rng);
+        let z = (k % MEASURE_EVERY == 0).then(|| {
+            let clean = radar.measure(&x);
+            Vector2::new(
+                clean[0] + radar.sigma_range * gaussian(rng),
+                wrap(clean[1] + radar.sigma_bearing * gaussian(rng)),
+            )
+        });
+        out.push(Sample { truth: x, z });
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------
+// 4. Filtering and scoring.
+// ---------------------------------------------------------------------------------------
+
+/// What one filter run measured.
+struct Score {
+    rms_position: f64,
+    rms_speed: f64,
+    rms_heading: f64,
+    mean_nis: f64,
+    updates: usize,
+    /// Updates whose raw bearing difference |z_b − ẑ_b| exceeded π (a ±π crossing).
+    crossings: usize,
+}
+
+type Filter5 = Ekf<Continuous<ConstantTurn>, Euclidean, 5, 5, 0>;
+
+fn run<H: MeasurementModel<5, 2>>(
+    mut ekf: Filter5,
+    sensor: &H,
+    samples: &[Sample],
+) -> Result<Score, fusekit::FilterError> {
+    let (mut se_pos, mut se_speed, mut se_heading) = (0.0, 0.0, 0.0);
+    let (mut nis_sum, mut updates, mut crossings) = (0.0, 0, 0);
+    for s in samples {
+        ekf.predict(&SVector::<f64, 0>::zeros(), DT)?;
+        if let Some(z) = &s.z {
+            let predicted = sensor.measure(&ekf.estimate());
+            if (z[1] - predicted[1]).abs() > PI {
+                crossings += 1;
+            }
+            let innovation = ekf.update(sensor, z)?;
+            nis_sum += innovation.nis;
+            updates += 1;
+        }
+        let e = ekf.estimate() - s.truth;
+        se_pos += e[0] * e[0] + e[1] * e[1];
+        se_speed += e[2] * e[2];
+        se_heading += wrap(e[3]).powi(2);
+    }
+    let n = samples.len() as f64;
+    Ok(Score {
+        rms_position: (se_pos / n).sqrt(),
+        rms_speed: (se_speed / n).sqrt(),
+        rms_heading: (se_heading / n).sqrt(),
+        mean_nis: nis_sum / updates as f64,
+        updates,
+        crossings,
+    })
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let radar = RangeBearing {
+        origin: Vector2::zeros(),
+        sigma_range: 2.0,
+        sigma_bearing: 0.5_f64.to_radians(),
+    };
+
+    // The conformance suite: autodiff Jacobians against finite differences, dual values
+    // against f64 values, finite outputs — at a few states, including ones near the ±π
+    // bearing cut. Run it on every model you write.
+    let states = [
+        SVector::<f64, 5>::from_column_slice(&[300.0, 0.0, 15.0, PI / 2.0, 0.05]),
+        SVector::<f64, 5>::from_column_slice(&[-250.0, 1.0, 12.0, -2.0, -0.02]),
+        SVector::<f64, 5>::from_column_slice(&[40.0, -120.0, 3.0, 7.0, 0.3]),
+    ];
+    let process_samples: Vec<_> = states
+        .iter()
+        .map(|x| (*x, SVector::<f64, 0>::zeros(), 0.0))
+        .collect();
+    let process = check_process_model(&ConstantTurn, &process_samples, Tolerance::default())?;
+    let measurement = check_measurement_model(&radar, &states, Tolerance::default())?;
+    println!(
+        "conformance: passed — process model at {} states (worst |autodiff − finite diff| \
+         {:.1e}), measurement model at {} states ({:.1e})",
+        process.samples,
+        process.worst_state_jacobian_error,
+        measurement.samples,
+        measurement.worst_state_jacobian_error,
+    );
+
+    // Truth: a circle of radius 300 m around the radar, 15 m/s, one lap every ~126 s.
+    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+    let truth0 = SVector::<f64, 5>::from_column_slice(&[300.0, 0.0, 15.0, PI / 2.0, 0.05]);
+    let samples = simulate(&radar, truth0, &mut rng);
+
+    // The filter: RK4 propagation, Φ = I + FΔT, process noise Q = Q_c ΔT on v and ω; the
+    // initial estimate is drawn from the initial covariance.
+    let sigma0 = [20.0, 20.0, 2.0, 0.1, 0.01];
+    let p0 = SMatrix::<f64, 5, 5>::from_diagonal(&SVector::from_fn(|i, _| sigma0[i].powi(2)));
+    let x0 = truth0 + SVector::<f64, 5>::from_fn(|i, _| sigma0[i] * gaussian(&mut rng));
+    let qc = SMatrix::<f64, 5, 5>::from_diagonal(&SVector::from_column_slice(&[
+        0.0, 0.0, Q_SPEED, 0.0, Q_TURN,
+    ]));
+    let make_ekf = || {
+        Kalman::ekf(
+            Continuous::new(ConstantTurn),
+            Euclidean,
+            x0,
+            p0,
+            ProcessNoise::additive(qc),
+            0.0,
+        )
+    };
+
+    let score = run(make_ekf()?, &radar, &samples)?;
+    let (lo, hi) = chi2_mean_bounds(0.95, 2, score.updates);
+    println!(
+        "EKF, {:.0} s, {} range/bearing updates ({} across the ±π bearing cut):",
+        STEPS as f64 * DT,
+        score.updates,
+        score.crossings
+    );
+    println!(
+        "  RMS error: position {:.2} m, speed {:.3} m/s, heading {:.3}°",
+        score.rms_position,
+        score.rms_speed,
+        score.rms_heading.to_degrees()
+    );
+    println!(
+        "  average NIS {:.3} (χ²(2) 95% bounds for the mean of {} values: [{:.3}, {:.3}]) — {}",
+        score.mean_nis,
+        score.updates,
+        lo,
+        hi,
+        if (lo..=hi).contains(&score.mean_nis) {
+            "consistent"
+        } else {
+            "NOT consistent"
+        }
+    );
+
+    // The same run with the default residual z − ẑ.
+    match run(make_ekf()?, &UnwrappedRangeBearing(&radar), &samples) {
+        Ok(s) => println!(
+            "without the bearing wrap: RMS position {:.1} m, average NIS {:.3e}",
+            s.rms_position, s.mean_nis
+        ),
+        Err(e) => println!("without the bearing wrap the filter fails: {e}"),
+    }
+    Ok(())
+}
