@@ -2,5 +2,8 @@
 //! GPS models, the RD-08 6-DOF truth simulation, sensor simulation, and the RD-08 scenario.
 #![deny(missing_docs)]
 
+pub mod atmosphere;
 pub mod earth;
 pub mod ins;
+pub mod rocket;
+pub mod sensors;
