@@ -111,7 +111,11 @@ pub struct RunMetrics {
 
 /// Computes [`RunMetrics`] of `run` against `truth` (true 16-states on the same time grid
 /// as the estimates) with true biases `bias_magnitude` (gx..az) for the convergence test.
-pub fn run_metrics(run: &FilterRun, truth: &[SVector<f64, NX>], bias_magnitude: [f64; 6]) -> RunMetrics {
+pub fn run_metrics(
+    run: &FilterRun,
+    truth: &[SVector<f64, NX>],
+    bias_magnitude: [f64; 6],
+) -> RunMetrics {
     let errors: Vec<StateError> = run
         .estimates
         .iter()

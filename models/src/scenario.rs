@@ -3,9 +3,9 @@
 //! feeds them IMU and GPS data.
 //!
 //! Decisions the paper leaves open, made here and configurable:
-//! - **Initial estimate**: drawn from `N(x_true, P₀)` with the scenario's seed (quaternion
-//!   renormalised), so that the filter's initial covariance is honest and NEES meaningful.
-//!   [`InitialError::Zero`] starts at the truth instead.
+//! - **Initial estimate**: the paper's Table 1 for velocity, position and attitude, and zero
+//!   for the sensor biases, which the filter does not know ([`InitialError::Paper`]);
+//!   [`InitialError::DrawnFromP0`] draws every state from `N(x₀, P₀)` instead.
 //! - **Flight analysed**: 52 s from ignition (the paper's plots), IMU 100 Hz, GPS 10 Hz.
 //! - **Quaternion norm**: renormalised after every predict and update
 //!   ([`fusekit::Normalization::Always`]); the INS model also uses `q/|q|` in its DCM.
@@ -16,8 +16,8 @@
 use fusekit::engine::{Ekf, Eskf};
 use fusekit::manifold::{chart_jacobian, Euclidean};
 use fusekit::{
-    Continuous, Filter, FilterError, InputNoiseScaling, Innovation, KalmanConfig,
-    MeasurementModel, ProcessNoise, StateSpace,
+    Continuous, Filter, FilterError, Innovation, InputNoiseScaling, KalmanConfig, MeasurementModel,
+    ProcessNoise, StateSpace,
 };
 use nalgebra::{SMatrix, SVector, Vector3};
 use rand::SeedableRng;
@@ -25,7 +25,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::ins::{Gps, Ins, InsSpace, NE, NU, NX, NZ};
+use crate::ins::{Gps, Ins, InsSpace, GYRO_BIAS, NE, NU, NX, NZ};
 use crate::sensors::{GpsFix, ImuSample, SensorConfig};
 
 /// Which estimation engine runs the INS.
@@ -86,11 +86,16 @@ impl QVariant {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitialError {
-    /// `x̂₀ ~ N(x₀, P₀)` drawn with the scenario's seed, quaternion renormalised.
+    /// The paper's start: velocity, position and attitude from Table 1 (the true state at
+    /// ignition), sensor biases estimated as zero (the true biases are the sensors' 5σ).
     #[default]
+    Paper,
+    /// `x̂₀ ~ N(x₀, P₀)` for all 16 states, drawn with the scenario's seed, quaternion
+    /// renormalised: the start a consistency (NEES) study assumes. With Table 3's `P₀` this
+    /// is a harsh start (σ_λ = 0.04 rad is 255 km).
     DrawnFromP0,
-    /// `x̂₀ = x₀`.
-    Zero,
+    /// `x̂₀ = x₀`, biases included (for tests).
+    Truth,
 }
 
 /// Initial 1σ of the estimate (Table 3).
@@ -103,9 +108,9 @@ pub struct InitialSigma {
     pub position: [f64; 3],
     /// `σ_q0 … σ_q3`.
     pub quaternion: [f64; 4],
-    /// Gyro-bias σ as a multiple of the true bias magnitude `5σ_g` (Table 3: 1).
+    /// Gyro-bias σ as a multiple of the nominal bias size `5σ_g` (Table 3: 1).
     pub gyro_bias_factor: f64,
-    /// Accelerometer-bias σ as a multiple of the true bias magnitude `5σ_a` (Table 3: 10).
+    /// Accelerometer-bias σ as a multiple of the nominal bias size `5σ_a` (Table 3: 10).
     pub accel_bias_factor: f64,
 }
 
@@ -152,7 +157,7 @@ impl Default for Scenario {
             q_variant: QVariant::Consistent,
             filter: KalmanConfig::default(),
             initial_sigma: InitialSigma::default(),
-            initial_error: InitialError::DrawnFromP0,
+            initial_error: InitialError::Paper,
             sensors: SensorConfig::default(),
         }
     }
@@ -184,14 +189,23 @@ impl Scenario {
 
     /// The GPS measurement model of the sensor configuration (R of eq. 28).
     pub fn gps_model(&self) -> Gps {
-        let s = &self.sensors.gps_sigma;
-        Gps::from_degrees(s[0], s[1], s[2])
+        Gps {
+            sigma: self.sensors.gps_noise_std,
+        }
+    }
+
+    /// The sensor configuration with the scenario's seed (one seed drives a whole run).
+    pub fn sensor_config(&self) -> SensorConfig {
+        SensorConfig {
+            seed: self.seed,
+            ..self.sensors.clone()
+        }
     }
 
     /// Process noise: `W_u = diag(σ_g², σ_a²)` (eq. 30) with the chosen scaling.
     pub fn process_noise(&self) -> ProcessNoise<NU, NE> {
-        let g = self.sensors.gyro_sigma_rad();
-        let a = self.sensors.accel_sigma;
+        let g = self.sensors.gyro_noise_std;
+        let a = self.sensors.accel_noise_std;
         let w = SVector::<f64, NU>::from_column_slice(&[g[0], g[1], g[2], a[0], a[1], a[2]]);
         ProcessNoise::from_inputs(SMatrix::from_diagonal(&w.map(|s| s * s)))
             .with_scaling(self.q_variant.scaling())
@@ -200,8 +214,9 @@ impl Scenario {
     /// The initial 1σ of the 16 ambient states (Table 3).
     pub fn initial_sigmas(&self) -> SVector<f64, NX> {
         let s = &self.initial_sigma;
-        let bg = self.sensors.gyro_sigma_rad() * 5.0 * s.gyro_bias_factor;
-        let ba = Vector3::from(self.sensors.accel_sigma) * 5.0 * s.accel_bias_factor;
+        let k = self.sensors.bias_sigma_multiple;
+        let bg = Vector3::from(self.sensors.gyro_noise_std) * k * s.gyro_bias_factor;
+        let ba = Vector3::from(self.sensors.accel_noise_std) * k * s.accel_bias_factor;
         let mut v = SVector::<f64, NX>::zeros();
         v.fixed_rows_mut::<3>(0).copy_from_slice(&s.velocity);
         v.fixed_rows_mut::<3>(3).copy_from_slice(&s.position);
@@ -219,7 +234,12 @@ impl Scenario {
     /// The initial estimate for true initial state `x0` (see [`InitialError`]).
     pub fn initial_estimate(&self, x0: &SVector<f64, NX>) -> SVector<f64, NX> {
         match self.initial_error {
-            InitialError::Zero => *x0,
+            InitialError::Truth => *x0,
+            InitialError::Paper => {
+                let mut x = *x0;
+                x.fixed_rows_mut::<6>(GYRO_BIAS).fill(0.0);
+                x
+            }
             InitialError::DrawnFromP0 => {
                 // Its own stream, so the draw does not depend on how much noise the sensors used.
                 let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x1D1E_57A7_E000_0000);
@@ -229,7 +249,7 @@ impl Scenario {
                     let n: f64 = StandardNormal.sample(&mut rng);
                     x[i] += sig[i] * n;
                 }
-                InsSpace::default().normalize(&mut x);
+                StateSpace::<NX, NE>::normalize(&InsSpace::default(), &mut x);
                 x
             }
         }

@@ -1,0 +1,406 @@
+//! The RD-08 report: the comparison table and the paper's figures 3–10 as PNG files.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use nalgebra::SVector;
+
+use crate::earth::radii;
+use crate::ins::{quaternion, NX};
+use crate::metrics::{state_error, RunMetrics, StateError};
+use crate::plots::{stacked_plot, Panel, PlotError, Series};
+use crate::rocket::TruthSample;
+use crate::scenario::Estimate;
+
+/// Formats runs side by side: one column per run, one row per metric.
+pub fn format_table(runs: &[(String, RunMetrics)]) -> String {
+    let v3 = |v: nalgebra::Vector3<f64>, scale: f64, prec: usize| {
+        format!(
+            "{:.p$} / {:.p$} / {:.p$}",
+            v[0] * scale,
+            v[1] * scale,
+            v[2] * scale,
+            p = prec
+        )
+    };
+    let conv = |c: &[Option<f64>]| {
+        c.iter()
+            .map(|t| t.map_or("—".to_string(), |t| format!("{t:.0}")))
+            .collect::<Vec<_>>()
+            .join(" / ")
+    };
+    let deg = 180.0 / std::f64::consts::PI;
+    type Row<'a> = (&'a str, Box<dyn Fn(&RunMetrics) -> String>);
+    let rows: Vec<Row> = vec![
+        (
+            "velocity RMS N/E/D (m/s)",
+            Box::new(move |m| v3(m.velocity.rms, 1.0, 3)),
+        ),
+        (
+            "velocity final N/E/D (m/s)",
+            Box::new(move |m| v3(m.velocity.last, 1.0, 3)),
+        ),
+        (
+            "position RMS N/E/D (m)",
+            Box::new(move |m| v3(m.position.rms, 1.0, 2)),
+        ),
+        (
+            "position final N/E/D (m)",
+            Box::new(move |m| v3(m.position.last, 1.0, 2)),
+        ),
+        (
+            "attitude RMS x/y/z (deg)",
+            Box::new(move |m| v3(m.attitude_deg.rms, 1.0, 3)),
+        ),
+        (
+            "attitude final x/y/z (deg)",
+            Box::new(move |m| v3(m.attitude_deg.last, 1.0, 3)),
+        ),
+        (
+            "gyro bias RMS x/y/z (deg/s)",
+            Box::new(move |m| v3(m.gyro_bias.rms, deg, 4)),
+        ),
+        (
+            "gyro bias final x/y/z (deg/s)",
+            Box::new(move |m| v3(m.gyro_bias.last, deg, 4)),
+        ),
+        (
+            "accel bias RMS x/y/z (m/s²)",
+            Box::new(move |m| v3(m.accel_bias.rms, 1.0, 4)),
+        ),
+        (
+            "accel bias final x/y/z (m/s²)",
+            Box::new(move |m| v3(m.accel_bias.last, 1.0, 4)),
+        ),
+        (
+            "bias settled gx/gy/gz (s)",
+            Box::new(move |m| conv(&m.bias_convergence_s[..3])),
+        ),
+        (
+            "bias settled ax/ay/az (s)",
+            Box::new(move |m| conv(&m.bias_convergence_s[3..])),
+        ),
+        (
+            "mean NEES (15 dof) / in 95% band",
+            Box::new(|m| format!("{:.2} / {:.0}%", m.mean_nees, 100.0 * m.nees_in_bounds)),
+        ),
+        (
+            "mean NIS (3 dof) [95% bounds]",
+            Box::new(|m| match (m.mean_nis, m.nis_bounds) {
+                (Some(n), Some((lo, hi))) => format!("{n:.2} [{lo:.2}, {hi:.2}]"),
+                _ => "—".into(),
+            }),
+        ),
+        ("GPS fixes gated", Box::new(|m| m.rejected.to_string())),
+        (
+            "wall time (ms) / per IMU step (µs)",
+            Box::new(|m| {
+                format!(
+                    "{:.1} / {:.2}",
+                    m.wall_time_s * 1e3,
+                    m.time_per_step_s * 1e6
+                )
+            }),
+        ),
+    ];
+    let cells: Vec<Vec<String>> = rows
+        .iter()
+        .map(|(_, f)| runs.iter().map(|(_, m)| f(m)).collect())
+        .collect();
+    let label_w = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);
+    let col_w: Vec<usize> = (0..runs.len())
+        .map(|j| {
+            cells
+                .iter()
+                .map(|r| r[j].chars().count())
+                .chain([runs[j].0.chars().count()])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let pad = |s: &str, w: usize| format!("{s}{}", " ".repeat(w.saturating_sub(s.chars().count())));
+    let mut out = String::new();
+    let _ = write!(out, "| {} |", pad("", label_w));
+    for (j, (name, _)) in runs.iter().enumerate() {
+        let _ = write!(out, " {} |", pad(name, col_w[j]));
+    }
+    out.push('\n');
+    let _ = write!(out, "|{}|", "-".repeat(label_w + 2));
+    for w in &col_w {
+        let _ = write!(out, "{}|", "-".repeat(w + 2));
+    }
+    out.push('\n');
+    for ((label, _), row) in rows.iter().zip(&cells) {
+        let _ = write!(out, "| {} |", pad(label, label_w));
+        for (j, c) in row.iter().enumerate() {
+            let _ = write!(out, " {} |", pad(c, col_w[j]));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// One filter run prepared for plotting.
+pub struct PlotRun<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Its estimates (on the truth grid).
+    pub estimates: &'a [Estimate],
+    /// True states on the same grid.
+    pub truth: &'a [SVector<f64, NX>],
+}
+
+impl PlotRun<'_> {
+    fn errors(&self) -> Vec<StateError> {
+        self.estimates
+            .iter()
+            .zip(self.truth)
+            .map(|(e, x)| state_error(e, x))
+            .collect()
+    }
+}
+
+fn line(points: impl Iterator<Item = (f64, f64)>) -> Vec<(f64, f64)> {
+    points.collect()
+}
+
+/// `±3σ` dashed envelopes of tangent state `k` of `run`, scaled by `scale(estimate)`.
+fn envelope(
+    run: &PlotRun,
+    k: usize,
+    scale: impl Fn(&Estimate) -> f64,
+    color: usize,
+) -> [Series; 2] {
+    let sd = |e: &Estimate| 3.0 * e.p[(k, k)].max(0.0).sqrt() * scale(e);
+    [
+        Series::dashed(
+            format!("{} +3σ", run.label),
+            line(run.estimates.iter().map(|e| (e.t, sd(e)))),
+            color,
+        ),
+        Series::dashed(
+            format!("{} −3σ", run.label),
+            line(run.estimates.iter().map(|e| (e.t, -sd(e)))),
+            color,
+        ),
+    ]
+}
+
+/// Writes figures 3–10 of the paper (and an attitude-error figure) into `dir`, returning
+/// the files written. `runs[0]` should be the GPS-aided run: its biases and ±3σ are drawn.
+pub fn write_figures(
+    dir: &Path,
+    truth: &[TruthSample],
+    runs: &[PlotRun],
+) -> Result<Vec<PathBuf>, PlotError> {
+    let mut files = Vec::new();
+    let mut save = |name: &str, title: &str, panels: Vec<Panel>| -> Result<(), PlotError> {
+        let path = dir.join(name);
+        stacked_plot(&path, title, "t (s)", &panels)?;
+        files.push(path);
+        Ok(())
+    };
+    let pad = truth.first().map_or(0.0, |s| s.h);
+    let (lat0, lon0) = truth.first().map_or((0.0, 0.0), |s| (s.lat, s.lon));
+    let (rn, rm) = radii(lat0);
+    let panel = |y: &str, series: Vec<Series>| Panel {
+        y_label: y.to_string(),
+        series,
+    };
+    let truth_line = |f: &dyn Fn(&TruthSample) -> f64| line(truth.iter().map(|s| (s.t, f(s))));
+
+    save(
+        "fig03_trajectory.png",
+        "Fig. 3 — trajectory (truth)",
+        vec![
+            panel(
+                "height above pad (m)",
+                vec![Series::solid("h − h₀", truth_line(&|s| s.h - pad), 0)],
+            ),
+            panel(
+                "north (m)",
+                vec![Series::solid(
+                    "north",
+                    truth_line(&|s| (s.lat - lat0) * (rm + s.h)),
+                    1,
+                )],
+            ),
+            panel(
+                "east (m)",
+                vec![Series::solid(
+                    "east",
+                    truth_line(&|s| (s.lon - lon0) * (rn + s.h) * lat0.cos()),
+                    2,
+                )],
+            ),
+        ],
+    )?;
+    save(
+        "fig04_body_rates.png",
+        "Fig. 4 — body rates ω_nb (truth)",
+        ["p (rad/s)", "q (rad/s)", "r (rad/s)"]
+            .iter()
+            .enumerate()
+            .map(|(k, y)| {
+                panel(
+                    y,
+                    vec![Series::solid(*y, truth_line(&|s| s.omega_nb[k]), k)],
+                )
+            })
+            .collect(),
+    )?;
+    save(
+        "fig05_angle_of_attack.png",
+        "Fig. 5 — angle of attack and Mach (truth)",
+        vec![
+            panel(
+                "α (deg)",
+                vec![Series::solid("α", truth_line(&|s| s.alpha.to_degrees()), 0)],
+            ),
+            panel(
+                "Mach",
+                vec![Series::solid("Mach", truth_line(&|s| s.mach), 1)],
+            ),
+        ],
+    )?;
+    if let Some(main) = runs.first() {
+        for (name, title, at, tangent_at, unit, scale) in [
+            (
+                "fig06_gyro_bias.png",
+                "Fig. 6 — gyro bias estimate ±3σ",
+                10,
+                9,
+                "deg/s",
+                180.0 / std::f64::consts::PI,
+            ),
+            (
+                "fig07_accel_bias.png",
+                "Fig. 7 — accelerometer bias estimate ±3σ",
+                13,
+                12,
+                "m/s²",
+                1.0,
+            ),
+        ] {
+            let panels = (0..3)
+                .map(|k| {
+                    let est = line(main.estimates.iter().map(|e| (e.t, e.x[at + k] * scale)));
+                    let tru = line(
+                        main.estimates
+                            .iter()
+                            .zip(main.truth)
+                            .map(|(e, x)| (e.t, x[at + k] * scale)),
+                    );
+                    let sd = |e: &Estimate| {
+                        3.0 * e.p[(tangent_at + k, tangent_at + k)].max(0.0).sqrt() * scale
+                    };
+                    let up = line(
+                        main.estimates
+                            .iter()
+                            .map(|e| (e.t, e.x[at + k] * scale + sd(e))),
+                    );
+                    let dn = line(
+                        main.estimates
+                            .iter()
+                            .map(|e| (e.t, e.x[at + k] * scale - sd(e))),
+                    );
+                    panel(
+                        &format!("{} ({unit})", ["x", "y", "z"][k]),
+                        vec![
+                            Series::solid(main.label, est, 0),
+                            Series::solid("truth", tru, 1),
+                            Series::dashed("±3σ", up, 0),
+                            Series::dashed("", dn, 0),
+                        ],
+                    )
+                })
+                .collect();
+            save(name, title, panels)?;
+        }
+    }
+    let errors: Vec<Vec<StateError>> = runs.iter().map(|r| r.errors()).collect();
+    let error_figure =
+        |names: [&str; 3],
+         pick: &dyn Fn(&StateError) -> [f64; 3],
+         sigma: Option<(usize, &dyn Fn(&Estimate, usize) -> f64)>| {
+            (0..3)
+                .map(|k| {
+                    let mut series: Vec<Series> = runs
+                        .iter()
+                        .zip(&errors)
+                        .enumerate()
+                        .map(|(j, (r, errs))| {
+                            Series::solid(r.label, line(errs.iter().map(|e| (e.t, pick(e)[k]))), j)
+                        })
+                        .collect();
+                    if let (Some((at, scale)), Some(main)) = (sigma, runs.first()) {
+                        series.extend(envelope(main, at + k, |e| scale(e, k), 0));
+                    }
+                    panel(names[k], series)
+                })
+                .collect::<Vec<_>>()
+        };
+    save(
+        "fig08_velocity_error.png",
+        "Fig. 8 — velocity error (estimate − truth)",
+        error_figure(
+            ["v_N (m/s)", "v_E (m/s)", "v_D (m/s)"],
+            &|e| e.velocity.into(),
+            Some((0, &|_, _| 1.0)),
+        ),
+    )?;
+    let metres = |e: &Estimate, k: usize| {
+        let (rn, rm) = radii(e.x[3]);
+        [rm + e.x[5], (rn + e.x[5]) * e.x[3].cos(), 1.0][k]
+    };
+    save(
+        "fig09_position_error.png",
+        "Fig. 9 — position error (estimate − truth)",
+        error_figure(
+            ["north (m)", "east (m)", "down (m)"],
+            &|e| e.position.into(),
+            Some((3, &metres)),
+        ),
+    )?;
+    save(
+        "fig10_attitude_error.png",
+        "Attitude error (rotation truth → estimate, body axes)",
+        error_figure(
+            ["x (deg)", "y (deg)", "z (deg)"],
+            &|e| e.attitude_deg.into(),
+            Some((6, &|_, _| 180.0 / std::f64::consts::PI)),
+        ),
+    )?;
+    let q_err = |r: &PlotRun| -> Vec<[f64; 5]> {
+        r.estimates
+            .iter()
+            .zip(r.truth)
+            .map(|(e, x)| {
+                let (qe, qt) = (quaternion(&e.x), quaternion(x));
+                let s = if qe.dot(&qt) < 0.0 { -1.0 } else { 1.0 };
+                let d = qe * s - qt;
+                [e.t, d[0], d[1], d[2], d[3]]
+            })
+            .collect()
+    };
+    let q_errors: Vec<Vec<[f64; 5]>> = runs.iter().map(q_err).collect();
+    save(
+        "fig10_quaternion_error.png",
+        "Fig. 10 — quaternion error (estimate − truth)",
+        (0..4)
+            .map(|k| {
+                panel(
+                    &format!("q{k}"),
+                    runs.iter()
+                        .zip(&q_errors)
+                        .enumerate()
+                        .map(|(j, (r, qs))| {
+                            Series::solid(r.label, line(qs.iter().map(|q| (q[0], q[k + 1]))), j)
+                        })
+                        .collect(),
+                )
+            })
+            .collect(),
+    )?;
+    Ok(files)
+}
