@@ -5,5 +5,10 @@
 pub mod atmosphere;
 pub mod earth;
 pub mod ins;
+pub mod io;
+pub mod metrics;
+pub mod plots;
+pub mod report;
 pub mod rocket;
+pub mod scenario;
 pub mod sensors;
