@@ -135,11 +135,9 @@ impl<const N: usize> SubAssign for Dual<N> {
 impl<const N: usize> Mul for Dual<N> {
     type Output = Self;
     #[inline]
+    #[allow(clippy::suspicious_arithmetic_impl)] // the product rule adds
     fn mul(self, rhs: Self) -> Self {
-        let mut eps = [0.0; N];
-        for i in 0..N {
-            eps[i] = self.eps[i] * rhs.re + self.re * rhs.eps[i];
-        }
+        let eps = std::array::from_fn(|i| self.eps[i] * rhs.re + self.re * rhs.eps[i]);
         Self {
             re: self.re * rhs.re,
             eps,
@@ -160,10 +158,7 @@ impl<const N: usize> Div for Dual<N> {
     fn div(self, rhs: Self) -> Self {
         let inv = 1.0 / rhs.re;
         let re = self.re * inv;
-        let mut eps = [0.0; N];
-        for i in 0..N {
-            eps[i] = (self.eps[i] - re * rhs.eps[i]) * inv;
-        }
+        let eps = std::array::from_fn(|i| (self.eps[i] - re * rhs.eps[i]) * inv);
         Self { re, eps }
     }
 }
@@ -259,10 +254,7 @@ impl<const N: usize> Scalar for Dual<N> {
         // d atan2(y, x) = (x dy - y dx) / (x² + y²)
         let r2 = self.re * self.re + x.re * x.re;
         let (a, b) = (x.re / r2, -self.re / r2);
-        let mut eps = [0.0; N];
-        for i in 0..N {
-            eps[i] = a * self.eps[i] + b * x.eps[i];
-        }
+        let eps = std::array::from_fn(|i| a * self.eps[i] + b * x.eps[i]);
         Self {
             re: self.re.atan2(x.re),
             eps,

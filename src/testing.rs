@@ -135,7 +135,7 @@ fn compare<const R: usize, const C: usize>(
                 });
             }
             let err = (a - b).abs();
-            if !(err <= tol.abs + tol.rel * a.abs().max(b.abs())) {
+            if err.is_nan() || err > tol.abs + tol.rel * a.abs().max(b.abs()) {
                 return Err(ConformanceError::JacobianMismatch {
                     sample,
                     what,

@@ -2,10 +2,12 @@
 //! reproduce a textbook filter, written out plainly below, to round-off.
 //!
 //! The model is a 2-D constant-velocity target, x = [pₓ, p_y, vₓ, v_y], driven by an
-//! acceleration input u = [aₓ, a_y], observed in position. It is built three ways:
+//! acceleration input u = [aₓ, a_y], observed in position. It is built three ways (each
+//! run through the EKF and the ESKF, both covariance-update forms, four noise set-ups):
 //! - a [`DiscreteProcessModel`] with the exact zero-order-hold step, wrapped in [`Discrete`];
 //! - a continuous [`ProcessModel`] with Euler integration and `Φ = I + FΔT`, which is exactly
-//!   the linear discrete model `x⁺ = (I + AΔT)x + B_cΔT u`;
+//!   the linear discrete model `x⁺ = (I + AΔT)x + B_cΔT u` (and so are the second-order and
+//!   exponential transitions, since `A² = 0`);
 //! - the same continuous model with RK4 and `Transition::ExactStep`: since `A² = 0`, RK4 is
 //!   the exact discretisation, i.e. the first model again.
 
@@ -392,6 +394,8 @@ fn config(form: CovarianceUpdate) -> KalmanConfig {
 enum Model {
     Discrete,
     EulerFirstOrder,
+    /// `Φ = I + A + A²/2` and `Φ = exp(A)` with `A = FΔT`: equal to `I + FΔT` since `A² = 0`.
+    Euler(Transition),
     Rk4ExactStep,
 }
 
@@ -399,12 +403,18 @@ impl Model {
     fn kind(self) -> Kind {
         match self {
             Model::Discrete | Model::Rk4ExactStep => Kind::ZeroOrderHold,
-            Model::EulerFirstOrder => Kind::Euler,
+            Model::EulerFirstOrder | Model::Euler(_) => Kind::Euler,
         }
     }
 }
 
-const MODELS: [Model; 3] = [Model::Discrete, Model::EulerFirstOrder, Model::Rk4ExactStep];
+const MODELS: [Model; 5] = [
+    Model::Discrete,
+    Model::EulerFirstOrder,
+    Model::Euler(Transition::SecondOrder),
+    Model::Euler(Transition::Exponential),
+    Model::Rk4ExactStep,
+];
 const FORMS: [CovarianceUpdate; 2] = [CovarianceUpdate::Joseph, CovarianceUpdate::Standard];
 
 fn euler() -> Continuous<CvContinuous> {
@@ -449,6 +459,7 @@ fn check_all_engines(model: Model, noise: Noise, form: CovarianceUpdate, events:
     match model {
         Model::Discrete => both_engines!(Discrete(CvDiscrete)),
         Model::EulerFirstOrder => both_engines!(euler()),
+        Model::Euler(transition) => both_engines!(euler().with_transition(transition)),
         Model::Rk4ExactStep => both_engines!(rk4_exact()),
     }
 }
@@ -475,6 +486,12 @@ fn framework_process_noise_equals_textbook_q() {
                     }
                     Model::EulerFirstOrder => {
                         let mut f = Kalman::ekf(euler(), Euclidean, x0(), z4, pn, 0.0).unwrap();
+                        f.predict(&u, dt).unwrap();
+                        f.covariance()
+                    }
+                    Model::Euler(transition) => {
+                        let euler = euler().with_transition(transition);
+                        let mut f = Kalman::ekf(euler, Euclidean, x0(), z4, pn, 0.0).unwrap();
                         f.predict(&u, dt).unwrap();
                         f.covariance()
                     }

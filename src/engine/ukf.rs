@@ -423,7 +423,7 @@ where
             accepted: true,
         };
         if let Some(threshold) = self.gate_threshold(M) {
-            if !(nis <= threshold) {
+            if nis.is_nan() || nis > threshold {
                 record.accepted = false;
                 return Ok(record);
             }
