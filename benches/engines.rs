@@ -71,7 +71,7 @@ fn eskf(c: &mut Criterion) {
     let sigma = tangent_sigma();
     let filter = Kalman::eskf(
         Continuous::new(Kinematic16::default()),
-        QuaternionBlock::<6>,
+        QuaternionBlock::<6, 16, 15>,
         state(),
         SMatrix::<f64, 15, 15>::from_diagonal(&sigma.map(|s| s * s)),
         ProcessNoise::from_inputs(input_variance()),

@@ -13,12 +13,12 @@ use std::time::Instant;
 
 use clap::{Parser, ValueEnum};
 use fusekit_models::ins::NX;
+use fusekit_models::io;
 use fusekit_models::metrics::run_metrics;
 use fusekit_models::report::{format_table, write_figures, PlotRun};
 use fusekit_models::rocket::{Rocket, SimConfig, TruthSample};
 use fusekit_models::scenario::{run_filter, EngineKind, QVariant, Scenario};
 use fusekit_models::sensors::simulate_sensors;
-use fusekit_models::io;
 use nalgebra::SVector;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -64,7 +64,11 @@ fn main() {
 }
 
 /// True 16-states on the truth grid (biases are the sensors' true constants).
-fn truth_states(truth: &[TruthSample], bg: &nalgebra::Vector3<f64>, ba: &nalgebra::Vector3<f64>) -> Vec<SVector<f64, NX>> {
+fn truth_states(
+    truth: &[TruthSample],
+    bg: &nalgebra::Vector3<f64>,
+    ba: &nalgebra::Vector3<f64>,
+) -> Vec<SVector<f64, NX>> {
     truth
         .iter()
         .map(|s| {
@@ -84,7 +88,9 @@ fn truth_states(truth: &[TruthSample], bg: &nalgebra::Vector3<f64>, ba: &nalgebr
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let started = Instant::now();
     let mut scenario = match &args.config {
-        Some(path) => Scenario::from_toml_str(&std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?)?,
+        Some(path) => Scenario::from_toml_str(
+            &std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?,
+        )?,
         None => Scenario::default(),
     };
     scenario.seed = args.seed;
@@ -105,9 +111,16 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let flight = rocket.simulate(&sim)?;
     let sim_time = t0.elapsed().as_secs_f64();
     let apogee = flight.apogee();
-    println!("RD-08 flight (6-DOF, {:.0} s simulated in {:.0} ms):", flight.duration(), sim_time * 1e3);
+    println!(
+        "RD-08 flight (6-DOF, {:.0} s simulated in {:.0} ms):",
+        flight.duration(),
+        sim_time * 1e3
+    );
     if let Some(a) = &apogee {
-        println!("  apogee {:.0} m above the pad at t = {:.2} s", a.height_above_pad, a.t);
+        println!(
+            "  apogee {:.0} m above the pad at t = {:.2} s",
+            a.height_above_pad, a.t
+        );
     }
     println!(
         "  max |p| = {:.2e} rad/s (no roll), max |q| = {:.3} rad/s",
@@ -130,17 +143,30 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let t_end = flight.duration();
     let engine = scenario.engine.name().to_uppercase();
     let mut runs = Vec::new();
-    for (label, gps) in [(format!("{engine} + GPS"), Some(&log.gps[..])), ("INS only".to_string(), None)] {
+    for (label, gps) in [
+        (format!("{engine} + GPS"), Some(&log.gps[..])),
+        ("INS only".to_string(), None),
+    ] {
         let mut filter = scenario.build_filter(x0_hat)?;
         let run = run_filter(&mut filter, &log.imu, gps, &gps_model, t_end)?;
         if run.estimates.len() != truth.len() {
-            return Err(format!("{label}: {} estimates for {} truth samples", run.estimates.len(), truth.len()).into());
+            return Err(format!(
+                "{label}: {} estimates for {} truth samples",
+                run.estimates.len(),
+                truth.len()
+            )
+            .into());
         }
         let metrics = run_metrics(&run, &truth, bias_size);
         runs.push((label, run, metrics));
     }
 
-    let table = format_table(&runs.iter().map(|(l, _, m)| (l.clone(), m.clone())).collect::<Vec<_>>());
+    let table = format_table(
+        &runs
+            .iter()
+            .map(|(l, _, m)| (l.clone(), m.clone()))
+            .collect::<Vec<_>>(),
+    );
     println!(
         "\nseed {}, {:.0} s, Q variant {:?}, {} IMU samples, {} GPS fixes, initial error {:?}\n",
         scenario.seed,
@@ -159,13 +185,22 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     io::write_gps(&args.out.join("gps.csv"), &log.gps)?;
     for (label, run, _) in &runs {
         let stem = label.to_lowercase().replace(" + ", "_").replace(' ', "_");
-        io::write_estimates(&args.out.join(format!("estimates_{stem}.csv")), &run.estimates)?;
+        io::write_estimates(
+            &args.out.join(format!("estimates_{stem}.csv")),
+            &run.estimates,
+        )?;
         if !run.innovations.is_empty() {
-            io::write_innovations(&args.out.join(format!("innovations_{stem}.csv")), &run.innovations)?;
+            io::write_innovations(
+                &args.out.join(format!("innovations_{stem}.csv")),
+                &run.innovations,
+            )?;
         }
     }
     io::write_text(&args.out.join("table.md"), &table)?;
-    io::write_text(&args.out.join("scenario.toml"), &toml::to_string(&scenario)?)?;
+    io::write_text(
+        &args.out.join("scenario.toml"),
+        &toml::to_string(&scenario)?,
+    )?;
     if !args.no_plots {
         let plot_runs: Vec<PlotRun> = runs
             .iter()

@@ -48,16 +48,19 @@ impl<const N: usize> StateSpace<N, N> for Euclidean {
     }
 }
 
-/// A Euclidean state with one unit quaternion (Hamilton, scalar first) at ambient index
-/// `AT..AT + 4`. The tangent has `D = N − 1` elements: the ambient ones before the
-/// quaternion, a rotation vector `δθ` at `AT..AT + 3`, then the rest.
+/// A Euclidean state of `N` elements with one unit quaternion (Hamilton, scalar first) at
+/// ambient index `AT..AT + 4`. The tangent has `D = N − 1` elements: the ambient ones before
+/// the quaternion, a rotation vector `δθ` at `AT..AT + 3`, then the rest. (`N` and `D` are
+/// parameters so that engines can infer them; a mismatch fails to compile.)
 ///
 /// The perturbation is local (right): `q ⊞ δθ = q ⊗ Exp(δθ)`, so `δθ` is an attitude error in
 /// the frame the quaternion rotates *from* (body axes for a body→navigation quaternion).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct QuaternionBlock<const AT: usize>;
+pub struct QuaternionBlock<const AT: usize, const N: usize, const D: usize>;
 
-impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D> for QuaternionBlock<AT> {
+impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
+    for QuaternionBlock<AT, N, D>
+{
     fn plus<S: Scalar>(&self, x: &SVector<S, N>, delta: &SVector<S, D>) -> SVector<S, N> {
         const { assert!(D + 1 == N && AT + 4 <= N, "QuaternionBlock needs D = N - 1") };
         let mut out = *x;
@@ -218,7 +221,7 @@ mod tests {
 
     #[test]
     fn quaternion_block_plus_minus() {
-        let sp = QuaternionBlock::<1>;
+        let sp = QuaternionBlock::<1, 6, 5>;
         let q = quat_exp(&Vector3::new(0.4, 0.1, -0.7));
         let x = SVector::<f64, 6>::from_column_slice(&[5.0, q[0], q[1], q[2], q[3], -1.0]);
         let d = SVector::<f64, 5>::from_column_slice(&[0.5, 0.01, -0.2, 0.3, 2.0]);

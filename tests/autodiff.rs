@@ -567,7 +567,7 @@ fn conformance_suite_passes_correct_models() {
         check_measurement_model(&RangeBearingPlus, &z_samples, Tolerance::default()).unwrap();
     assert_eq!(report.samples, 2);
 
-    let sp = QuaternionBlock::<0>;
+    let sp = QuaternionBlock::<0, 7, 6>;
     let space_samples: Vec<(SVector<f64, 7>, SVector<f64, 6>)> = quat_samples()
         .into_iter()
         .map(|(x, _, _)| (x, SVector::<f64, 6>::new(0.1, -0.3, 0.2, 1.0, -2.0, 0.5)))

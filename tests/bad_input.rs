@@ -423,7 +423,7 @@ fn manifold_eskf_is_unchanged_by_failed_steps() {
     let x = SVector::<f64, 7>::from_column_slice(&[1.0, 0.0, 0.0, 0.0, 0.1, -0.2, 0.3]);
     let p = SMatrix::<f64, 6, 6>::identity() * 0.1;
     let noise = ProcessNoise::additive(SMatrix::<f64, 6, 6>::identity() * 1e-3);
-    let mut f = Kalman::eskf(Discrete(Spin), QuaternionBlock::<0>, x, p, noise, 0.0).unwrap();
+    let mut f = Kalman::eskf(Discrete(Spin), QuaternionBlock::<0, 7, 6>, x, p, noise, 0.0).unwrap();
     f.predict(&SVector::<f64, 1>::zeros(), 0.1).unwrap();
     f.update(&Gyro, &nalgebra::Vector3::new(0.1, -0.2, 0.3))
         .unwrap();

@@ -159,8 +159,8 @@ fn longitude_residual_wraps() {
     assert!((wrap_pi(2.0 * std::f64::consts::PI + 0.1) - 0.1).abs() < 1e-12);
     let gps = Gps::from_degrees(1e-4, 1e-4, 20.0);
     let r = gps.residual(
-        &SVector::<f64, 3>::new(0.0, 3.14, 0.0),
-        &SVector::<f64, 3>::new(0.0, -3.14, 0.0),
+        &SVector::<f64, 3>::new(0.0, 3.0, 0.0),
+        &SVector::<f64, 3>::new(0.0, -3.0, 0.0),
     );
-    assert!((r[1] - (6.28 - std::f64::consts::TAU)).abs() < 1e-12);
+    assert!((r[1] - (6.0 - std::f64::consts::TAU)).abs() < 1e-12);
 }

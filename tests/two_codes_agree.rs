@@ -3,22 +3,28 @@
 //! the simulator's trajectory. This checks that both agree on gravity, Earth rate,
 //! transport rate and frames.
 
-use fusekit::{Continuous, Filter, ProcessNoise};
 use fusekit::engine::Ekf;
+use fusekit::manifold::{quat_conj, quat_log, quat_mul};
+use fusekit::{Continuous, Filter, ProcessNoise};
 use fusekit_models::ins::{position_error_ned, quaternion, Gps, Ins, InsSpace, NX};
 use fusekit_models::rocket::Rocket;
 use fusekit_models::scenario::run_filter;
 use fusekit_models::sensors::{simulate_sensors, BiasModel, SensorConfig};
-use fusekit::manifold::{quat_conj, quat_log, quat_mul};
 use nalgebra::{SMatrix, SVector, Vector3};
 
 #[test]
 fn ins_mechanization_reproduces_the_six_dof_flight() {
-    let flight = Rocket::rd08().unwrap().simulate(&Default::default()).unwrap();
+    let flight = Rocket::rd08()
+        .unwrap()
+        .simulate(&Default::default())
+        .unwrap();
     let ideal = SensorConfig {
         accel_noise_std: [0.0; 3],
         gyro_noise_std: [0.0; 3],
-        bias: BiasModel::Fixed { gyro: [0.0; 3], accel: [0.0; 3] },
+        bias: BiasModel::Fixed {
+            gyro: [0.0; 3],
+            accel: [0.0; 3],
+        },
         ..SensorConfig::default()
     };
     let log = simulate_sensors(&flight.samples, &ideal).unwrap();
@@ -30,7 +36,15 @@ fn ins_mechanization_reproduces_the_six_dof_flight() {
     x0[5] = s0.h;
     x0.fixed_rows_mut::<4>(6).copy_from(&s0.q_nb);
     let p0 = SMatrix::<f64, NX, NX>::identity() * 1e-6;
-    let mut ins = Ekf::ekf(Continuous::new(Ins), InsSpace::default(), x0, p0, ProcessNoise::additive(SMatrix::zeros()), 0.0).unwrap();
+    let mut ins = Ekf::ekf(
+        Continuous::new(Ins),
+        InsSpace::default(),
+        x0,
+        p0,
+        ProcessNoise::additive(SMatrix::zeros()),
+        0.0,
+    )
+    .unwrap();
     let gps = Gps::from_degrees(1e-4, 1e-4, 20.0);
     let burnout = 4.9;
     let run = run_filter(&mut ins, &log.imu, None, &gps, flight.duration()).unwrap();
@@ -39,8 +53,14 @@ fn ins_mechanization_reproduces_the_six_dof_flight() {
     for (e, s) in run.estimates.iter().zip(&flight.samples) {
         assert!((e.t - s.t).abs() < 1e-9);
         let dv = (Vector3::new(e.x[0], e.x[1], e.x[2]) - s.v_ned).norm();
-        let dp = position_error_ned(&Vector3::new(e.x[3], e.x[4], e.x[5]), &Vector3::new(s.lat, s.lon, s.h)).norm();
-        let dq = quat_log(&quat_mul(&quat_conj(&s.q_nb), &quaternion(&e.x))).norm().to_degrees();
+        let dp = position_error_ned(
+            &Vector3::new(e.x[3], e.x[4], e.x[5]),
+            &Vector3::new(s.lat, s.lon, s.h),
+        )
+        .norm();
+        let dq = quat_log(&quat_mul(&quat_conj(&s.q_nb), &quaternion(&e.x)))
+            .norm()
+            .to_degrees();
         if e.t <= burnout {
             worst_v = worst_v.max(dv);
             worst_p = worst_p.max(dp);
@@ -50,7 +70,9 @@ fn ins_mechanization_reproduces_the_six_dof_flight() {
         worst_p_all = worst_p_all.max(dp);
         worst_att_all = worst_att_all.max(dq);
     }
-    println!("powered ascent: |dv| {worst_v:.3e} m/s, |dp| {worst_p:.3e} m, att {worst_att:.3e} deg");
+    println!(
+        "powered ascent: |dv| {worst_v:.3e} m/s, |dp| {worst_p:.3e} m, att {worst_att:.3e} deg"
+    );
     println!("whole flight:   |dv| {worst_v_all:.3e} m/s, |dp| {worst_p_all:.3e} m, att {worst_att_all:.3e} deg");
     // Powered ascent: the issue asks for 0.5 m/s, a few metres and 0.1°; ours is tighter.
     assert!(worst_v < 0.1, "velocity {worst_v} m/s");

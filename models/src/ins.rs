@@ -38,7 +38,7 @@ pub const GYRO_BIAS: usize = 10;
 pub const ACCEL_BIAS: usize = 13;
 
 /// The INS state space: Euclidean with a unit quaternion at index 6.
-pub type InsSpace = QuaternionBlock<QUAT>;
+pub type InsSpace = QuaternionBlock<QUAT, NX, NE>;
 
 /// The 16-state strapdown INS mechanization in NED (the paper's process model).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]

@@ -140,6 +140,9 @@ pub fn format_table(runs: &[(String, RunMetrics)]) -> String {
     out
 }
 
+/// Which tangent block a figure draws ±3σ for, and how a σ converts to the plot's unit.
+type SigmaScale<'a> = Option<(usize, &'a dyn Fn(&Estimate, usize) -> f64)>;
+
 /// One filter run prepared for plotting.
 pub struct PlotRun<'a> {
     /// Legend label.
@@ -320,9 +323,7 @@ pub fn write_figures(
     }
     let errors: Vec<Vec<StateError>> = runs.iter().map(|r| r.errors()).collect();
     let error_figure =
-        |names: [&str; 3],
-         pick: &dyn Fn(&StateError) -> [f64; 3],
-         sigma: Option<(usize, &dyn Fn(&Estimate, usize) -> f64)>| {
+        |names: [&str; 3], pick: &dyn Fn(&StateError) -> [f64; 3], sigma: SigmaScale| {
             (0..3)
                 .map(|k| {
                     let mut series: Vec<Series> = runs

@@ -249,7 +249,7 @@ impl Scenario {
                     let n: f64 = StandardNormal.sample(&mut rng);
                     x[i] += sig[i] * n;
                 }
-                StateSpace::<NX, NE>::normalize(&InsSpace::default(), &mut x);
+                InsSpace::default().normalize(&mut x);
                 x
             }
         }
@@ -279,6 +279,9 @@ impl Scenario {
 }
 
 /// The INS with any engine, chosen at run time ([`Scenario::engine`]).
+// Every variant holds a few kB of fixed-size matrices; boxing would only add a pointer
+// chase to each step.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum InsFilter {
     /// Additive EKF.
@@ -345,7 +348,8 @@ pub struct FilterRun {
     pub estimates: Vec<Estimate>,
     /// Every GPS innovation, accepted or gated.
     pub innovations: Vec<Innovation<NZ>>,
-    /// Wall time of the filtering alone (s), recording excluded where possible.
+    /// Wall time spent inside the filter's predict and update calls (s); recording the
+    /// estimates is not counted.
     pub wall_time_s: f64,
     /// IMU steps taken.
     pub steps: usize,
@@ -369,7 +373,7 @@ pub fn run_filter<F: Filter<NX, NE, NU>>(
     t_end: f64,
 ) -> Result<FilterRun, FilterError> {
     let mut run = FilterRun::default();
-    let started = std::time::Instant::now();
+    let mut busy = std::time::Duration::ZERO;
     run.estimates.push(Estimate {
         t: filter.time(),
         x: filter.estimate(),
@@ -392,11 +396,16 @@ pub fn run_filter<F: Filter<NX, NE, NU>>(
             if fix.t < a.t - 1e-9 {
                 continue;
             }
-            filter.predict_to(&u, fix.t.max(filter.time()))?;
             let z = SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h);
-            run.innovations.push(filter.update(gps_model, &z)?);
+            let started = std::time::Instant::now();
+            filter.predict_to(&u, fix.t.max(filter.time()))?;
+            let innovation = filter.update(gps_model, &z)?;
+            busy += started.elapsed();
+            run.innovations.push(innovation);
         }
+        let started = std::time::Instant::now();
         filter.predict_to(&u, b.t)?;
+        busy += started.elapsed();
         run.steps += 1;
         run.estimates.push(Estimate {
             t: filter.time(),
@@ -404,7 +413,7 @@ pub fn run_filter<F: Filter<NX, NE, NU>>(
             p: filter.covariance(),
         });
     }
-    run.wall_time_s = started.elapsed().as_secs_f64();
+    run.wall_time_s = busy.as_secs_f64();
     Ok(run)
 }
 
