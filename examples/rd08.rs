@@ -12,14 +12,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::{Parser, ValueEnum};
-use fusekit_models::ins::NX;
 use fusekit_models::io;
-use fusekit_models::metrics::run_metrics;
 use fusekit_models::report::{format_table, write_figures, PlotRun};
-use fusekit_models::rocket::{Rocket, SimConfig, TruthSample};
-use fusekit_models::scenario::{run_filter, EngineKind, QVariant, Scenario};
-use fusekit_models::sensors::simulate_sensors;
-use nalgebra::SVector;
+use fusekit_models::rocket::Rocket;
+use fusekit_models::scenario::{EngineKind, QVariant, Scenario};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum QArg {
@@ -63,28 +59,6 @@ fn main() {
     }
 }
 
-/// True 16-states on the truth grid (biases are the sensors' true constants).
-fn truth_states(
-    truth: &[TruthSample],
-    bg: &nalgebra::Vector3<f64>,
-    ba: &nalgebra::Vector3<f64>,
-) -> Vec<SVector<f64, NX>> {
-    truth
-        .iter()
-        .map(|s| {
-            let mut x = SVector::<f64, NX>::zeros();
-            x.fixed_rows_mut::<3>(0).copy_from(&s.v_ned);
-            x[3] = s.lat;
-            x[4] = s.lon;
-            x[5] = s.h;
-            x.fixed_rows_mut::<4>(6).copy_from(&s.q_nb);
-            x.fixed_rows_mut::<3>(10).copy_from(bg);
-            x.fixed_rows_mut::<3>(13).copy_from(ba);
-            x
-        })
-        .collect()
-}
-
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let started = Instant::now();
     let mut scenario = match &args.config {
@@ -102,21 +76,15 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     };
 
     // 1. Truth: the 6-DOF flight.
-    let rocket = Rocket::rd08()?;
-    let sim = SimConfig {
-        duration: scenario.duration_s,
-        ..SimConfig::default()
-    };
     let t0 = Instant::now();
-    let flight = rocket.simulate(&sim)?;
+    let flight = scenario.fly(&Rocket::rd08()?)?;
     let sim_time = t0.elapsed().as_secs_f64();
-    let apogee = flight.apogee();
     println!(
-        "RD-08 flight (6-DOF, {:.0} s simulated in {:.0} ms):",
+        "RD-08 flight (6-DOF, {:.2} s simulated in {:.0} ms):",
         flight.duration(),
         sim_time * 1e3
     );
-    if let Some(a) = &apogee {
+    if let Some(a) = flight.apogee() {
         println!(
             "  apogee {:.0} m above the pad at t = {:.2} s",
             a.height_above_pad, a.t
@@ -128,38 +96,19 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         flight.max_abs_pitch_rate()
     );
 
-    // 2. Sensors.
-    let sensors = scenario.sensor_config();
-    let log = simulate_sensors(&flight.samples, &sensors)?;
-    let truth = truth_states(&flight.samples, &log.true_gyro_bias, &log.true_accel_bias);
-    let bias_size = {
-        let (g, a) = (log.true_gyro_bias, log.true_accel_bias);
-        [g[0], g[1], g[2], a[0], a[1], a[2]]
-    };
-
-    // 3. The same engine and initial estimate, with and without GPS.
-    let x0_hat = scenario.initial_estimate(&truth[0]);
-    let gps_model = scenario.gps_model();
-    let t_end = flight.duration();
+    // 2. Sensors, then 3. the same engine and initial estimate with and without GPS.
+    let case = scenario.sense(flight)?;
     let engine = scenario.engine.name().to_uppercase();
     let mut runs = Vec::new();
-    for (label, gps) in [
-        (format!("{engine} + GPS"), Some(&log.gps[..])),
-        ("INS only".to_string(), None),
+    for (label, with_gps) in [
+        (format!("{engine} + GPS"), true),
+        ("INS only".to_string(), false),
     ] {
-        let mut filter = scenario.build_filter(x0_hat)?;
-        let run = run_filter(&mut filter, &log.imu, gps, &gps_model, t_end)?;
-        if run.estimates.len() != truth.len() {
-            return Err(format!(
-                "{label}: {} estimates for {} truth samples",
-                run.estimates.len(),
-                truth.len()
-            )
-            .into());
-        }
-        let metrics = run_metrics(&run, &truth, bias_size);
+        let (run, metrics) = scenario.run(&case, with_gps)?;
         runs.push((label, run, metrics));
     }
+    let (flight, log, truth) = (&case.flight, &case.log, &case.truth);
+    let t_end = flight.duration();
 
     let table = format_table(
         &runs
@@ -207,7 +156,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             .map(|(label, run, _)| PlotRun {
                 label,
                 estimates: &run.estimates,
-                truth: &truth,
+                truth,
             })
             .collect();
         let files = write_figures(&args.out, &flight.samples, &plot_runs)?;

@@ -167,9 +167,11 @@ pub fn stacked_plot(
                 LineKind::Dashed => chart.draw_series(DashedLineSeries::new(pts, 6, 4, style)),
             }
             .map_err(|e| err(&e))?;
-            drawn
-                .label(s.label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+            if !s.label.is_empty() {
+                drawn
+                    .label(s.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+            }
         }
         chart
             .configure_series_labels()

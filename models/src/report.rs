@@ -312,8 +312,8 @@ pub fn write_figures(
                         vec![
                             Series::solid(main.label, est, 0),
                             Series::solid("truth", tru, 1),
-                            Series::dashed("±3σ", up, 0),
-                            Series::dashed("", dn, 0),
+                            Series::dashed("±3σ", up, 7),
+                            Series::dashed("", dn, 7),
                         ],
                     )
                 })
@@ -335,7 +335,7 @@ pub fn write_figures(
                         })
                         .collect();
                     if let (Some((at, scale)), Some(main)) = (sigma, runs.first()) {
-                        series.extend(envelope(main, at + k, |e| scale(e, k), 0));
+                        series.extend(envelope(main, at + k, |e| scale(e, k), 7));
                     }
                     panel(names[k], series)
                 })

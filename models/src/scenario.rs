@@ -26,7 +26,9 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::ins::{Gps, Ins, InsSpace, GYRO_BIAS, NE, NU, NX, NZ};
-use crate::sensors::{GpsFix, ImuSample, SensorConfig};
+use crate::metrics::{run_metrics, RunMetrics};
+use crate::rocket::{Rocket, SimConfig, SimError, Trajectory, TruthSample};
+use crate::sensors::{simulate_sensors, GpsFix, ImuSample, SensorConfig, SensorError, SensorLog};
 
 /// Which estimation engine runs the INS.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -275,6 +277,114 @@ impl Scenario {
                 )
             }
         })
+    }
+}
+
+/// A simulated RD-08 case: the flight, its sensor log, and the true 16-states on the
+/// truth grid.
+#[derive(Debug, Clone)]
+pub struct Rd08Case {
+    /// The 6-DOF truth.
+    pub flight: Trajectory,
+    /// IMU and GPS data, with the sensors' true biases.
+    pub log: SensorLog,
+    /// The true 16-state at each truth sample (biases: the sensors' constants).
+    pub truth: Vec<SVector<f64, NX>>,
+}
+
+impl Rd08Case {
+    /// The true biases `[gx, gy, gz, ax, ay, az]`.
+    pub fn bias_sizes(&self) -> [f64; 6] {
+        let (g, a) = (self.log.true_gyro_bias, self.log.true_accel_bias);
+        [g[0], g[1], g[2], a[0], a[1], a[2]]
+    }
+}
+
+/// Why a case could not be simulated or run.
+#[derive(Debug, thiserror::Error)]
+pub enum CaseError {
+    /// The flight simulation failed.
+    #[error("flight simulation: {0}")]
+    Sim(#[from] SimError),
+    /// The sensor simulation failed.
+    #[error("sensor simulation: {0}")]
+    Sensors(#[from] SensorError),
+    /// A filter step failed.
+    #[error("filter: {0}")]
+    Filter(#[from] FilterError),
+    /// The estimates do not line up with the truth grid.
+    #[error("{estimates} estimates for {truth} truth samples")]
+    Misaligned {
+        /// Estimates recorded.
+        estimates: usize,
+        /// Truth samples.
+        truth: usize,
+    },
+}
+
+/// True 16-states of truth samples, with constant biases `bg`, `ba`.
+pub fn truth_states(
+    truth: &[TruthSample],
+    bg: &Vector3<f64>,
+    ba: &Vector3<f64>,
+) -> Vec<SVector<f64, NX>> {
+    truth
+        .iter()
+        .map(|s| {
+            let mut x = SVector::<f64, NX>::zeros();
+            x.fixed_rows_mut::<3>(0).copy_from(&s.v_ned);
+            x[3] = s.lat;
+            x[4] = s.lon;
+            x[5] = s.h;
+            x.fixed_rows_mut::<4>(6).copy_from(&s.q_nb);
+            x.fixed_rows_mut::<3>(10).copy_from(bg);
+            x.fixed_rows_mut::<3>(13).copy_from(ba);
+            x
+        })
+        .collect()
+}
+
+impl Scenario {
+    /// Flies `rocket` for the scenario's duration (1 ms RK4, 100 Hz truth).
+    pub fn fly(&self, rocket: &Rocket) -> Result<Trajectory, SimError> {
+        rocket.simulate(&SimConfig {
+            duration: self.duration_s,
+            ..SimConfig::default()
+        })
+    }
+
+    /// Simulates the sensors on `flight` with the scenario's seed.
+    pub fn sense(&self, flight: Trajectory) -> Result<Rd08Case, CaseError> {
+        let log = simulate_sensors(&flight.samples, &self.sensor_config())?;
+        let truth = truth_states(&flight.samples, &log.true_gyro_bias, &log.true_accel_bias);
+        Ok(Rd08Case { flight, log, truth })
+    }
+
+    /// Runs the configured engine on `case`, with GPS or unaided, from the scenario's
+    /// initial estimate, and scores it against the truth.
+    pub fn run(
+        &self,
+        case: &Rd08Case,
+        with_gps: bool,
+    ) -> Result<(FilterRun, RunMetrics), CaseError> {
+        let x0_hat = self.initial_estimate(&case.truth[0]);
+        let mut filter = self.build_filter(x0_hat)?;
+        let gps = with_gps.then_some(&case.log.gps[..]);
+        let run = run_filter(
+            &mut filter,
+            &case.log.imu,
+            gps,
+            &self.gps_model(),
+            case.flight.duration(),
+        )?;
+        if run.estimates.len() != case.truth.len() {
+            return Err(CaseError::Misaligned {
+                estimates: run.estimates.len(),
+                truth: case.truth.len(),
+            });
+        }
+        let metrics = run_metrics(&run, &case.truth, case.bias_sizes());
+        Ok((run, metrics))
     }
 }
 

@@ -1,0 +1,154 @@
+//! The RD-08 case end to end: GPS fusion against the unaided INS, on the paper's scenario.
+
+use fusekit_models::ins::position_error_ned;
+use fusekit_models::rocket::Rocket;
+use fusekit_models::scenario::{FilterRun, Rd08Case, Scenario};
+use nalgebra::Vector3;
+
+fn case(scenario: &Scenario) -> Rd08Case {
+    let flight = scenario.fly(&Rocket::rd08().unwrap()).unwrap();
+    scenario.sense(flight).unwrap()
+}
+
+#[test]
+fn gps_fusion_beats_the_unaided_ins_and_bounds_altitude() {
+    let scenario = Scenario::default();
+    let case = case(&scenario);
+    let (fused_run, fused) = scenario.run(&case, true).unwrap();
+    let (ins_run, ins) = scenario.run(&case, false).unwrap();
+
+    // GPS fusion wins on position and velocity, per axis.
+    for k in 0..3 {
+        assert!(
+            fused.position.rms[k] < ins.position.rms[k],
+            "position axis {k}: {fused:?} vs {ins:?}"
+        );
+        assert!(
+            fused.velocity.rms[k] < ins.velocity.rms[k],
+            "velocity axis {k}"
+        );
+    }
+
+    // The unaided altitude error keeps growing; the fused one stays bounded by the GPS.
+    let sd_h = |run: &FilterRun, t: f64| {
+        let k = run.estimates.iter().position(|e| e.t >= t).unwrap();
+        run.estimates[k].p[(5, 5)].sqrt()
+    };
+    let windows: Vec<f64> = (0..5)
+        .map(|i| {
+            let v: Vec<f64> = ins_run
+                .estimates
+                .iter()
+                .zip(&case.truth)
+                .filter(|(e, _)| e.t >= 10.0 * i as f64 && e.t < 10.0 * (i + 1) as f64)
+                .map(|(e, x)| (e.x[5] - x[5]).powi(2))
+                .collect();
+            (v.iter().sum::<f64>() / v.len() as f64).sqrt()
+        })
+        .collect();
+    let (sd10, sd25, sd50) = (
+        sd_h(&ins_run, 10.0),
+        sd_h(&ins_run, 25.0),
+        sd_h(&ins_run, 50.0),
+    );
+    println!(
+        "unaided |δh| RMS per 10 s: {windows:?} m; its σ_h at 10/25/50 s: {sd10} {sd25} {sd50} m"
+    );
+    // The unaided filter's own σ_h grows without bound, and so does its realised error
+    // envelope (whose sign wanders with the attitude error feeding it).
+    assert!(
+        sd10 < sd25 && sd25 < sd50,
+        "unaided σ_h {sd10} {sd25} {sd50}"
+    );
+    let late = windows[2..].iter().cloned().fold(0.0, f64::max);
+    assert!(
+        late > 5.0 * windows[0],
+        "unaided |δh| RMS per 10 s: {windows:?}"
+    );
+    // The fused σ_h shrinks to the GPS-limited level and stays there.
+    assert!(sd_h(&fused_run, 50.0) < sd_h(&fused_run, 10.0));
+    assert!(sd_h(&fused_run, 50.0) < sd50 / 100.0);
+    let worst_fused_h = fused_run
+        .estimates
+        .iter()
+        .zip(&case.truth)
+        .map(|(e, x)| (e.x[5] - x[5]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst_fused_h < 20.0,
+        "fused |δh| reached {worst_fused_h} m (σ_GPS,h = 20 m)"
+    );
+    assert!(
+        worst_fused_h < late,
+        "fused {worst_fused_h} m vs unaided {late} m"
+    );
+
+    // The fused horizontal position is better than the raw GPS fixes it eats.
+    let mut gps_sq = 0.0;
+    for fix in &case.log.gps {
+        let k = case
+            .flight
+            .samples
+            .iter()
+            .position(|s| (s.t - fix.t).abs() < 1e-6)
+            .unwrap();
+        let s = &case.flight.samples[k];
+        let e = position_error_ned(
+            &Vector3::new(fix.lat, fix.lon, fix.h),
+            &Vector3::new(s.lat, s.lon, s.h),
+        );
+        gps_sq += e[0] * e[0] + e[1] * e[1];
+    }
+    let gps_rms = (gps_sq / case.log.gps.len() as f64).sqrt();
+    let fused_rms = (fused.position.rms[0].powi(2) + fused.position.rms[1].powi(2)).sqrt();
+    assert!(
+        fused_rms < gps_rms,
+        "fused horizontal RMS {fused_rms} m vs raw GPS {gps_rms} m"
+    );
+
+    // Innovations are consistent with their covariance on this run.
+    let (lo, hi) = fused.nis_bounds.unwrap();
+    let nis = fused.mean_nis.unwrap();
+    assert!(
+        nis > 0.8 * lo && nis < 1.2 * hi,
+        "mean NIS {nis} outside [{lo}, {hi}] ± 20 %"
+    );
+}
+
+#[test]
+fn literal_and_consistent_q_both_run_and_differ() {
+    let mut scenario = Scenario::default();
+    let case = case(&scenario);
+    let (_, consistent) = scenario.run(&case, false).unwrap();
+    scenario.q_variant = fusekit_models::scenario::QVariant::Literal;
+    let (_, literal) = scenario.run(&case, false).unwrap();
+    // Eq. 29 as printed is 100× the consistent Q at 100 Hz: the unaided INS claims a far
+    // larger uncertainty, so its NEES is far smaller for the same errors.
+    assert_eq!(consistent.position.rms, literal.position.rms);
+    assert!(
+        literal.mean_nees < consistent.mean_nees / 5.0,
+        "{} vs {}",
+        literal.mean_nees,
+        consistent.mean_nees
+    );
+}
+
+#[test]
+fn scenario_round_trips_through_toml() {
+    let s = Scenario::default();
+    let text = toml::to_string(&s).unwrap();
+    assert_eq!(Scenario::from_toml_str(&text).unwrap(), s);
+    let tweaked =
+        Scenario::from_toml_str("seed = 7\nduration_s = 20.0\n[sensors]\ngps_rate_hz = 5.0\n")
+            .unwrap();
+    assert_eq!(
+        (
+            tweaked.seed,
+            tweaked.duration_s,
+            tweaked.sensors.gps_rate_hz
+        ),
+        (7, 20.0, 5.0)
+    );
+    assert!(Scenario::from_toml_str("duration_s = -1.0").is_err());
+    assert!(Scenario::from_toml_str("engine = \"kalman9000\"").is_err());
+}
