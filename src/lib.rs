@@ -34,3 +34,8 @@ pub use model::{
     Propagator, Transition,
 };
 pub use scalar::Scalar;
+
+/// The README's code blocks, run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
