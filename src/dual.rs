@@ -6,9 +6,10 @@
 //!
 //! Why our own type rather than `num_dual::DualSVec64`: the lanes are a plain `[f64; N]`
 //! (no `Option`, no heap), which the compiler vectorises. Measured with
-//! `cargo bench --bench autodiff` on the 16-state INS model with N = 16 lanes (see
-//! `BENCHMARKS.md`); `num_dual` stays implemented behind [`Scalar`] and is used
-//! to cross-check this type in the tests.
+//! `cargo bench --bench autodiff` on a 16-state model with N = 16 lanes (medians, 2-core
+//! Xeon): f64 133 ns, `Dual<16>` 3.22 µs, `num_dual::DualSVec64<16>` 6.83 µs — ours is
+//! 2.1× faster (3.9× in a run under heavier load). `num_dual` stays implemented behind
+//! [`Scalar`] and cross-checks this type in the tests.
 
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 

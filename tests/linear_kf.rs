@@ -125,6 +125,8 @@ struct Noise {
     scaling: InputNoiseScaling,
     /// White-noise density: Q += Q_c ΔT.
     density: Option<Matrix4<f64>>,
+    /// A fixed Q added at every predict.
+    per_step: Option<Matrix4<f64>>,
 }
 
 impl Noise {
@@ -133,6 +135,7 @@ impl Noise {
             input: self.input,
             scaling: self.scaling,
             additive_density: self.density,
+            per_step: self.per_step,
         }
     }
 
@@ -148,6 +151,9 @@ impl Noise {
         if let Some(qc) = self.density {
             q += qc * dt;
         }
+        if let Some(qd) = self.per_step {
+            q += qd;
+        }
         q
     }
 }
@@ -160,27 +166,37 @@ fn qc_matrix() -> Matrix4<f64> {
     Matrix4::from_diagonal(&Vector4::new(0.01, 0.02, 0.05, 0.03))
 }
 
-fn noises() -> [Noise; 4] {
+fn noises() -> [Noise; 5] {
     [
         Noise {
             input: Some(w_matrix()),
             scaling: InputNoiseScaling::DtSquared,
             density: None,
+            per_step: None,
         },
         Noise {
             input: None,
             scaling: InputNoiseScaling::DtSquared,
             density: Some(qc_matrix()),
+            per_step: None,
         },
         Noise {
             input: Some(w_matrix()),
             scaling: InputNoiseScaling::DtSquared,
             density: Some(qc_matrix()),
+            per_step: None,
         },
         Noise {
             input: Some(w_matrix()),
             scaling: InputNoiseScaling::Dt,
             density: None,
+            per_step: None,
+        },
+        Noise {
+            input: None,
+            scaling: InputNoiseScaling::DtSquared,
+            density: Some(qc_matrix()),
+            per_step: Some(qc_matrix() * 0.3),
         },
     ]
 }

@@ -152,3 +152,33 @@ fn scenario_round_trips_through_toml() {
     assert!(Scenario::from_toml_str("duration_s = -1.0").is_err());
     assert!(Scenario::from_toml_str("engine = \"kalman9000\"").is_err());
 }
+
+#[test]
+fn ins_and_gps_pass_the_conformance_suite_along_the_flight() {
+    use fusekit::testing::{check_measurement_model, check_process_model, Tolerance};
+    use fusekit_models::ins::{Ins, NU};
+    use nalgebra::SVector;
+
+    let scenario = Scenario::default();
+    let case = case(&scenario);
+    let samples: Vec<_> = [0.0, 0.2, 2.0, 4.9, 15.0, 26.0, 28.0, 40.0]
+        .iter()
+        .map(|&t| {
+            let k = case.flight.samples.iter().position(|s| s.t >= t).unwrap();
+            let s = &case.flight.samples[k];
+            let u = SVector::<f64, NU>::from_column_slice(&[
+                s.omega_ib[0],
+                s.omega_ib[1],
+                s.omega_ib[2],
+                s.f_b[0],
+                s.f_b[1],
+                s.f_b[2],
+            ]);
+            (case.truth[k], u, s.t)
+        })
+        .collect();
+    let report = check_process_model(&Ins, &samples, Tolerance::default()).unwrap();
+    assert_eq!(report.samples, 8);
+    let states: Vec<_> = samples.iter().map(|s| s.0).collect();
+    check_measurement_model(&scenario.gps_model(), &states, Tolerance::default()).unwrap();
+}

@@ -85,9 +85,14 @@ where
             q /= dt;
         }
     }
-    if let Some(qc) = &noise.additive_density {
+    if noise.additive_density.is_some() || noise.per_step.is_some() {
         let l: SMatrix<f64, K, D> = chart_jacobian(space, chart, x);
-        q += l * qc * l.transpose() * dt;
+        if let Some(qc) = &noise.additive_density {
+            q += l * qc * l.transpose() * dt;
+        }
+        if let Some(qd) = &noise.per_step {
+            q += l * qd * l.transpose();
+        }
     }
     q
 }

@@ -125,7 +125,8 @@ pub enum InputNoiseScaling {
 }
 
 /// Process noise: from input (sensor) noise through `∂f/∂u`, plus an optional additive
-/// white-noise density in the tangent space.
+/// white-noise density and an optional fixed per-step `Q`, both in the model's tangent
+/// space (engines map them into their own coordinates).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProcessNoise<const U: usize, const D: usize> {
     /// Variances of the input noise per sample (`W_u`), or `None`.
@@ -134,6 +135,9 @@ pub struct ProcessNoise<const U: usize, const D: usize> {
     pub scaling: InputNoiseScaling,
     /// Continuous-time noise density in the model's tangent space (`Q += Q_c ΔT`), or `None`.
     pub additive_density: Option<SMatrix<f64, D, D>>,
+    /// A user-supplied `Q` added as is at every predict, whatever its `ΔT`, or `None`.
+    #[serde(default)]
+    pub per_step: Option<SMatrix<f64, D, D>>,
 }
 
 impl<const U: usize, const D: usize> ProcessNoise<U, D> {
@@ -143,6 +147,7 @@ impl<const U: usize, const D: usize> ProcessNoise<U, D> {
             input: Some(input_variance),
             scaling: InputNoiseScaling::DtSquared,
             additive_density: None,
+            per_step: None,
         }
     }
 
@@ -152,6 +157,17 @@ impl<const U: usize, const D: usize> ProcessNoise<U, D> {
             input: None,
             scaling: InputNoiseScaling::DtSquared,
             additive_density: Some(density),
+            per_step: None,
+        }
+    }
+
+    /// A fixed user-supplied `Q` per predict, in the tangent space.
+    pub fn per_step(q: SMatrix<f64, D, D>) -> Self {
+        Self {
+            input: None,
+            scaling: InputNoiseScaling::DtSquared,
+            additive_density: None,
+            per_step: Some(q),
         }
     }
 
