@@ -341,8 +341,9 @@ fn parse_table<const C: usize>(
                     previous,
                 });
             }
-            // Negated so that a NaN limit also rejects (no gap can be checked against it).
-            if !(t - previous <= opts.max_gap_s) {
+            // Written so that a NaN limit also rejects (no gap can be checked against it).
+            let within = t - previous <= opts.max_gap_s;
+            if !within {
                 return Err(IoError::Gap {
                     path: path.to_string(),
                     line,
@@ -420,8 +421,9 @@ pub fn parse_truth(
             let v = &r.values;
             let q = Vector4::new(v[7], v[8], v[9], v[10]);
             let norm = q.norm();
-            // Negated so that a NaN norm (overflowed squares) is rejected too.
-            if !((norm - 1.0).abs() <= 1e-3) {
+            // Written so that a NaN norm (overflowed squares) is rejected too.
+            let unit = (norm - 1.0).abs() <= 1e-3;
+            if !unit {
                 return Err(IoError::Quaternion {
                     path: table.path.clone(),
                     line: r.line,
