@@ -128,6 +128,41 @@ where
     .1
 }
 
+/// The weighted mean of `points` on the manifold (the Karcher / Fréchet mean for
+/// non-negative weights): starting from the point of largest weight, iterate
+/// `μ ← μ ⊞ Σ wᵢ (χᵢ ⊟ μ)` until the step is below 1e-13 (at most 50 iterations). Weights
+/// should sum to 1; negative weights (e.g. a Merwe centre) are allowed.
+///
+/// For quaternions this is a rotation mean, not an average of components.
+pub fn weighted_mean<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    points: &[SVector<f64, N>],
+    weights: &[f64],
+) -> SVector<f64, N>
+where
+    Sp: StateSpace<N, D> + ?Sized,
+{
+    let start = weights
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map_or(0, |(i, _)| i);
+    let Some(mut mu) = points.get(start).copied() else {
+        return SVector::zeros();
+    };
+    for _ in 0..50 {
+        let mut step = SVector::<f64, D>::zeros();
+        for (pt, w) in points.iter().zip(weights) {
+            step += space.minus(pt, &mu) * *w;
+        }
+        mu = space.plus(&mu, &step);
+        if step.amax() < 1e-13 {
+            break;
+        }
+    }
+    mu
+}
+
 /// Hamilton product `a ⊗ b` of quaternions stored scalar first.
 pub fn quat_mul<S: Scalar>(a: &Vector4<S>, b: &Vector4<S>) -> Vector4<S> {
     Vector4::new(

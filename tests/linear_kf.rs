@@ -1,5 +1,6 @@
-//! On a linear-Gaussian model the EKF and the error-state EKF are the Kalman filter: they
-//! reproduce a textbook filter, written out plainly below, to round-off.
+//! On a linear-Gaussian model the EKF, the error-state EKF and the UKF are the Kalman
+//! filter: they reproduce a textbook filter, written out plainly below, to round-off; and
+//! their smoothers reproduce a plain RTS smoother.
 //!
 //! The model is a 2-D constant-velocity target, x = [pₓ, p_y, vₓ, v_y], driven by an
 //! acceleration input u = [aₓ, a_y], observed in position. It is built three ways (each
@@ -11,11 +12,12 @@
 //! - the same continuous model with RK4 and `Transition::ExactStep`: since `A² = 0`, RK4 is
 //!   the exact discretisation, i.e. the first model again.
 
+use fusekit::engine::Smoother;
 use fusekit::Euclidean;
 use fusekit::{
     Continuous, CovarianceUpdate, Discrete, DiscreteProcessModel, Filter, Innovation,
     InputNoiseScaling, Integrator, Kalman, KalmanConfig, MeasurementModel, ProcessModel,
-    ProcessNoise, Scalar, Transition,
+    ProcessNoise, Scalar, SigmaPoints, Transition, Ukf, UkfConfig,
 };
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 use rand::{Rng, SeedableRng};
@@ -432,6 +434,20 @@ const MODELS: [Model; 5] = [
     Model::Rk4ExactStep,
 ];
 const FORMS: [CovarianceUpdate; 2] = [CovarianceUpdate::Joseph, CovarianceUpdate::Standard];
+const SIGMA_POINTS: [SigmaPoints; 4] = [
+    SigmaPoints::Merwe {
+        alpha: 1.0,
+        beta: 2.0,
+        kappa: 0.0,
+    },
+    SigmaPoints::Merwe {
+        alpha: 0.3,
+        beta: 2.0,
+        kappa: 1.0,
+    },
+    SigmaPoints::Julier { kappa: 1.0 },
+    SigmaPoints::Cubature,
+];
 
 fn euler() -> Continuous<CvContinuous> {
     Continuous::new(CvContinuous)
@@ -470,6 +486,21 @@ fn check_all_engines(model: Model, noise: Noise, form: CovarianceUpdate, events:
             run_against_textbook(&mut eskf, &mut textbook(), events);
             // The ESKF's own chart is the Euclidean tangent: the same covariance.
             assert_eq!(*eskf.chart_covariance(), eskf.covariance());
+            if form == CovarianceUpdate::Standard {
+                // The UKF's update is the standard form; every sigma-point rule is exact on
+                // a linear model.
+                for sigma_points in SIGMA_POINTS {
+                    let mut ukf = Ukf::new($propagator, Euclidean, x0(), p0(), pn.clone(), t0)
+                        .unwrap()
+                        .with_config(UkfConfig {
+                            sigma_points,
+                            ..UkfConfig::default()
+                        })
+                        .unwrap();
+                    run_against_textbook(&mut ukf, &mut textbook(), events);
+                    assert_eq!(ukf.repairs(), 0);
+                }
+            }
         }};
     }
     match model {
@@ -558,7 +589,7 @@ fn from_inputs_is_g_w_gt_with_g_equal_b() {
 }
 
 #[test]
-fn ekf_and_eskf_equal_textbook_kalman_filter() {
+fn every_engine_equals_the_textbook_kalman_filter() {
     let events = synchronous_scenario(42);
     for model in MODELS {
         for noise in noises() {
@@ -633,4 +664,144 @@ fn zero_step_predict_changes_nothing() {
     assert_eq!(f.estimate(), x0());
     assert_eq!(f.covariance(), p0());
     assert_eq!(f.time(), 1.5);
+}
+
+/// The plain RTS smoother over a textbook run: `G = P_f Fᵀ P_p⁻¹`,
+/// `x_s = x_f + G (x_s⁺ − x_p)`, `P_s = P_f + G (P_s⁺ − P_p) Gᵀ`.
+fn textbook_rts(
+    kind: Kind,
+    noise: Noise,
+    events: &[Event],
+) -> Vec<(f64, Vector4<f64>, Matrix4<f64>)> {
+    let mut tb = Textbook {
+        kind,
+        noise,
+        form: CovarianceUpdate::Joseph,
+        x: x0(),
+        p: p0(),
+        t: 0.0,
+    };
+    // (t0, x_f, P_f, F, x_p, P_p) per predict.
+    let mut steps = Vec::new();
+    for event in events {
+        match *event {
+            Event::Predict { u, dt } => {
+                let (t0, xf, pf) = (tb.t, tb.x, tb.p);
+                tb.predict(&u, dt);
+                steps.push((t0, xf, pf, f_matrix(dt), tb.x, tb.p));
+            }
+            Event::PredictTo { .. } => unreachable!("synchronous scenario only"),
+            Event::Update { z } => {
+                tb.update(&z);
+            }
+        }
+    }
+    let mut out = vec![(tb.t, tb.x, tb.p)];
+    for (t0, xf, pf, f, xp, pp) in steps.into_iter().rev() {
+        let (_, xs, ps) = *out.last().unwrap();
+        let g = pf * f.transpose() * pp.try_inverse().unwrap();
+        out.push((t0, xf + g * (xs - xp), pf + g * (ps - pp) * g.transpose()));
+    }
+    out.reverse();
+    out
+}
+
+#[test]
+fn smoothers_equal_the_textbook_rts() {
+    let events = synchronous_scenario(11);
+    let sensor = Position { r: r_matrix() };
+    let noise = noises()[2];
+    let want = textbook_rts(Kind::ZeroOrderHold, noise, &events);
+    let pn = noise.framework();
+    let mut ekf =
+        Kalman::ekf(Discrete(CvDiscrete), Euclidean, x0(), p0(), pn.clone(), 0.0).unwrap();
+    let mut eskf =
+        Kalman::eskf(Discrete(CvDiscrete), Euclidean, x0(), p0(), pn.clone(), 0.0).unwrap();
+    let mut ukf = Ukf::new(Discrete(CvDiscrete), Euclidean, x0(), p0(), pn, 0.0).unwrap();
+    ekf.record_history(true);
+    eskf.record_history(true);
+    ukf.record_history(true);
+    for event in &events {
+        match *event {
+            Event::Predict { u, dt } => {
+                ekf.predict(&u, dt).unwrap();
+                eskf.predict(&u, dt).unwrap();
+                ukf.predict(&u, dt).unwrap();
+            }
+            Event::PredictTo { .. } => unreachable!(),
+            Event::Update { z } => {
+                ekf.update(&sensor, &z).unwrap();
+                eskf.update(&sensor, &z).unwrap();
+                ukf.update(&sensor, &z).unwrap();
+            }
+        }
+    }
+    for (name, got) in [
+        ("EKF", ekf.smooth().unwrap()),
+        ("ESKF", eskf.smooth().unwrap()),
+        ("UKF", ukf.smooth().unwrap()),
+    ] {
+        assert_eq!(got.len(), want.len(), "{name}");
+        for (i, (g, (t, x, p))) in got.iter().zip(&want).enumerate() {
+            assert!((g.t - t).abs() < 1e-12, "{name} step {i}: t {} vs {t}", g.t);
+            assert_close(&format!("{name} smoothed x"), i, &g.x, x, 1e-9);
+            assert_close(&format!("{name} smoothed P"), i, &g.p, p, 1e-9);
+        }
+        // Smoothing never loses information: P_s ≤ P_f on the diagonal.
+        assert!(got[0].p[(0, 0)] < p0()[(0, 0)]);
+    }
+    // A filter that recorded nothing cannot smooth.
+    let quiet = Kalman::ekf(
+        Discrete(CvDiscrete),
+        Euclidean,
+        x0(),
+        p0(),
+        noise.framework(),
+        0.0,
+    )
+    .unwrap();
+    assert!(quiet.smooth().is_err());
+}
+
+#[test]
+fn sigma_point_weights_sum_to_one() {
+    for rule in SIGMA_POINTS {
+        for d in [1usize, 4, 15] {
+            let w = rule.weights(d).unwrap();
+            let mean: f64 = w.mean.iter().sum();
+            assert!((mean - 1.0).abs() < 1e-12, "{rule:?} D={d}: Σ w_m = {mean}");
+            assert_eq!(w.mean.len(), if w.has_center { 2 * d + 1 } else { 2 * d });
+        }
+    }
+    // Degenerate spreads are reported, not used.
+    assert!(SigmaPoints::Julier { kappa: -20.0 }.weights(15).is_err());
+}
+
+#[test]
+fn quaternion_mean_is_a_rotation_mean() {
+    use fusekit::manifold::{quat_exp, quat_log, weighted_mean};
+    use fusekit::QuaternionBlock;
+    use nalgebra::Vector3;
+    let space = QuaternionBlock::<0, 4, 3>;
+    let about_z = |deg: f64| {
+        let q = quat_exp(&Vector3::new(0.0, 0.0, deg.to_radians()));
+        SVector::<f64, 4>::from_column_slice(q.as_slice())
+    };
+    // Rotations of 0°, 0° and 150° about z: the geodesic (Karcher) mean is 50°; averaging
+    // components and renormalising would give 46.3°.
+    let pts = [about_z(0.0), about_z(0.0), about_z(150.0)];
+    let mean = weighted_mean(&space, &pts, &[1.0 / 3.0; 3]);
+    let angle = quat_log(&nalgebra::Vector4::from_column_slice(mean.as_slice()))[2].to_degrees();
+    assert!((angle - 50.0).abs() < 1e-9, "mean rotation {angle}°");
+    assert!((mean.norm() - 1.0).abs() < 1e-15);
+    // Sigma points symmetric about a rotation average back to it exactly.
+    let centre =
+        SVector::<f64, 4>::from_column_slice(quat_exp(&Vector3::new(0.4, -1.2, 2.0)).as_slice());
+    let d = SVector::<f64, 3>::new(0.3, 0.2, -0.5);
+    let sym = [
+        fusekit::StateSpace::plus(&space, &centre, &d),
+        fusekit::StateSpace::plus(&space, &centre, &(-d)),
+    ];
+    let m = weighted_mean(&space, &sym, &[0.5, 0.5]);
+    assert!((m - centre).amax() < 1e-12, "{m} vs {centre}");
 }

@@ -4,6 +4,7 @@ use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 use super::linearize::{process_noise, step_jacobians};
+use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
 use crate::dual::Dual;
@@ -31,6 +32,8 @@ pub struct Kalman<P, Sp, C, const N: usize, const K: usize, const D: usize, cons
     config: KalmanConfig,
     /// χ² gate thresholds by measurement size (0 = not yet computed).
     gate_cache: [f64; 16],
+    /// What the smoother needs, when recording.
+    history: Option<Vec<PredictRecord<N, K>>>,
 }
 
 /// The extended Kalman filter on the ambient state (covariance `N×N`).
@@ -120,6 +123,7 @@ where
             noise,
             config: KalmanConfig::default(),
             gate_cache: [0.0; 16],
+            history: None,
         })
     }
 
@@ -198,6 +202,17 @@ where
         if self.config.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
+        if let Some(history) = &mut self.history {
+            history.push(PredictRecord {
+                t0: self.t,
+                x_filtered: self.x,
+                p_filtered: self.p,
+                cross: self.p * phi.transpose(),
+                t1: self.t + dt,
+                x_predicted: x,
+                p_predicted: p,
+            });
+        }
         self.x = x;
         self.p = p;
         self.t += dt;
@@ -274,5 +289,34 @@ where
     fn covariance(&self) -> SMatrix<f64, D, D> {
         let j: SMatrix<f64, D, K> = chart_jacobian(&self.chart, &self.space, &self.x);
         j * self.p * j.transpose()
+    }
+}
+
+impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize> Smoother<N, D>
+    for Kalman<P, Sp, C, N, K, D, U>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    C: StateSpace<N, K>,
+{
+    fn record_history(&mut self, on: bool) {
+        self.history = on.then(Vec::new);
+    }
+
+    /// The RTS smoother (in the engine's chart: ambient for the EKF, tangent for the ESKF).
+    fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {
+        let history = self.history.as_deref().unwrap_or(&[]);
+        let smoothed = rts(&self.chart, history, (self.t, self.x, self.p))?;
+        Ok(smoothed
+            .into_iter()
+            .map(|(t, x, p)| {
+                let j: SMatrix<f64, D, K> = chart_jacobian(&self.chart, &self.space, &x);
+                SmoothedEstimate {
+                    t,
+                    x,
+                    p: j * p * j.transpose(),
+                }
+            })
+            .collect())
     }
 }

@@ -12,9 +12,11 @@
 
 mod kalman;
 mod linearize;
+mod smoother;
 mod ukf;
 
 pub use kalman::{Ekf, Eskf, Kalman};
+pub use smoother::{PredictRecord, SmoothedEstimate, Smoother};
 pub use ukf::{CholeskyRepair, SigmaPoints, SigmaWeights, Ukf, UkfConfig};
 
 use nalgebra::{SMatrix, SVector};

@@ -12,11 +12,12 @@ use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 use super::linearize::{input_jacobian_in_chart, process_noise};
+use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
 use crate::dual::Dual;
 use crate::error::{check_finite, FilterError, Result};
-use crate::manifold::StateSpace;
+use crate::manifold::{weighted_mean, StateSpace};
 use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
 use crate::stats::chi2_quantile;
@@ -157,7 +158,12 @@ pub struct Ukf<P, Sp, const N: usize, const D: usize, const U: usize> {
     points: Vec<SVector<f64, N>>,
     #[serde(skip)]
     deviations: Vec<SVector<f64, D>>,
+    /// The tangent offsets the sigma points were drawn at (scratch).
+    #[serde(skip)]
+    offsets: Vec<SVector<f64, D>>,
     repairs: u64,
+    /// What the smoother needs, when recording.
+    history: Option<Vec<PredictRecord<N, D>>>,
 }
 
 impl<P, Sp, const N: usize, const D: usize, const U: usize> Ukf<P, Sp, N, D, U>
@@ -192,7 +198,9 @@ where
             weights: None,
             points: Vec::new(),
             deviations: Vec::new(),
+            offsets: Vec::new(),
             repairs: 0,
+            history: None,
         };
         ukf.factor(&p0)?;
         ukf.set_weights()?;
@@ -228,6 +236,7 @@ where
         let n = w.mean.len();
         self.points = vec![SVector::zeros(); n];
         self.deviations = vec![SVector::zeros(); n];
+        self.offsets = vec![SVector::zeros(); n];
         self.weights = Some(w);
         Ok(())
     }
@@ -268,6 +277,10 @@ where
 
     /// Fills `self.points` with sigma points of `(x, P)`; returns whether P was repaired.
     fn draw(&mut self, x: &SVector<f64, N>, p: &SMatrix<f64, D, D>) -> Result<bool> {
+        if self.weights.is_none() {
+            // Scratch is not serialised: rebuild it after a checkpoint is restored.
+            self.set_weights()?;
+        }
         let (l, repaired) = self.factor(p)?;
         let w = self
             .weights
@@ -277,41 +290,27 @@ where
         let mut k = 0;
         if w.has_center {
             self.points[0] = *x;
+            self.offsets[0] = SVector::zeros();
             k = 1;
         }
         for i in 0..D {
             let col: SVector<f64, D> = l.column(i) * s;
             self.points[k + i] = self.space.plus(x, &col);
             self.points[k + D + i] = self.space.plus(x, &(-col));
+            self.offsets[k + i] = col;
+            self.offsets[k + D + i] = -col;
         }
         Ok(repaired)
     }
 
-    /// The weighted manifold mean of `self.points`, and fills `self.deviations` with
-    /// `χᵢ ⊟ μ`.
+    /// The weighted manifold mean of `self.points` ([`weighted_mean`]), and fills
+    /// `self.deviations` with `χᵢ ⊟ μ`.
     fn mean_of_points(&mut self) -> SVector<f64, N> {
         let w = self
             .weights
             .as_ref()
             .expect("weights are set at construction");
-        // Start from the point of largest weight (the centre if it has one).
-        let start = w
-            .mean
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map_or(0, |(i, _)| i);
-        let mut mu = self.points[start];
-        for _ in 0..20 {
-            let mut step = SVector::<f64, D>::zeros();
-            for (pt, wi) in self.points.iter().zip(&w.mean) {
-                step += self.space.minus(pt, &mu) * *wi;
-            }
-            mu = self.space.plus(&mu, &step);
-            if step.amax() < 1e-13 {
-                break;
-            }
-        }
+        let mu = weighted_mean(&self.space, &self.points, &w.mean);
         for (dev, pt) in self.deviations.iter_mut().zip(&self.points) {
             *dev = self.space.minus(pt, &mu);
         }
@@ -354,8 +353,10 @@ where
             .as_ref()
             .expect("weights are set at construction");
         let mut p = SMatrix::<f64, D, D>::zeros();
-        for (dev, wc) in self.deviations.iter().zip(&w.cov) {
+        let mut cross = SMatrix::<f64, D, D>::zeros();
+        for ((dev, off), wc) in self.deviations.iter().zip(&self.offsets).zip(&w.cov) {
             p += dev * dev.transpose() * *wc;
+            cross += off * dev.transpose() * *wc;
         }
         let g: SMatrix<f64, D, U> =
             input_jacobian_in_chart(&self.propagator, &self.space, &x0, u, self.t, dt);
@@ -365,6 +366,17 @@ where
         check_finite("predicted covariance", p.iter())?;
         if self.config.kalman.normalization == Normalization::Always {
             self.space.normalize(&mut x);
+        }
+        if let Some(history) = &mut self.history {
+            history.push(PredictRecord {
+                t0: self.t,
+                x_filtered: x0,
+                p_filtered: p0,
+                cross,
+                t1: self.t + dt,
+                x_predicted: x,
+                p_predicted: p,
+            });
         }
         self.repairs += u64::from(repaired);
         self.x = x;
@@ -459,5 +471,25 @@ where
 
     fn covariance(&self) -> SMatrix<f64, D, D> {
         self.p
+    }
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize> Smoother<N, D> for Ukf<P, Sp, N, D, U>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+{
+    fn record_history(&mut self, on: bool) {
+        self.history = on.then(Vec::new);
+    }
+
+    /// The unscented RTS smoother (Särkkä 2008), with the recorded sigma-point
+    /// cross-covariances.
+    fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {
+        let history = self.history.as_deref().unwrap_or(&[]);
+        Ok(rts(&self.space, history, (self.t, self.x, self.p))?
+            .into_iter()
+            .map(|(t, x, p)| SmoothedEstimate { t, x, p })
+            .collect())
     }
 }
