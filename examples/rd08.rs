@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use clap::{Parser, ValueEnum};
 use fusekit_models::io;
-use fusekit_models::report::{format_table, write_figures, PlotRun};
+use fusekit_models::report::{comparison_table, write_comparison};
 use fusekit_models::rocket::Rocket;
 use fusekit_models::scenario::{EngineKind, QVariant, Scenario};
 
@@ -98,70 +98,32 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 
     // 2. Sensors, then 3. the same engine and initial estimate with and without GPS.
     let case = scenario.sense(flight)?;
-    let engine = scenario.engine.name().to_uppercase();
-    let mut runs = Vec::new();
-    for (label, with_gps) in [
-        (format!("{engine} + GPS"), true),
-        ("INS only".to_string(), false),
-    ] {
-        let (run, metrics) = scenario.run(&case, with_gps)?;
-        runs.push((label, run, metrics));
-    }
-    let (flight, log, truth) = (&case.flight, &case.log, &case.truth);
-    let t_end = flight.duration();
-
-    let table = format_table(
-        &runs
-            .iter()
-            .map(|(l, _, m)| (l.clone(), m.clone()))
-            .collect::<Vec<_>>(),
-    );
+    let runs = scenario.compare(&case, &[scenario.engine], &mut ())?;
+    let table = comparison_table(&runs);
     println!(
         "\nseed {}, {:.0} s, Q variant {:?}, {} IMU samples, {} GPS fixes, initial error {:?}\n",
         scenario.seed,
-        t_end,
+        case.flight.duration(),
         scenario.q_variant,
-        log.imu.len(),
-        log.gps.len(),
+        case.log.imu.len(),
+        case.log.gps.len(),
         scenario.initial_error
     );
     println!("{table}");
 
     // 4. Logs and figures.
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
-    io::write_truth(&args.out.join("truth.csv"), &flight.samples)?;
-    io::write_imu(&args.out.join("imu.csv"), &log.imu)?;
-    io::write_gps(&args.out.join("gps.csv"), &log.gps)?;
-    for (label, run, _) in &runs {
-        let stem = label.to_lowercase().replace(" + ", "_").replace(' ', "_");
-        io::write_estimates(
-            &args.out.join(format!("estimates_{stem}.csv")),
-            &run.estimates,
-        )?;
-        if !run.innovations.is_empty() {
-            io::write_innovations(
-                &args.out.join(format!("innovations_{stem}.csv")),
-                &run.innovations,
-            )?;
-        }
-    }
-    io::write_text(&args.out.join("table.md"), &table)?;
+    let (imu, gps) = (&case.log.imu, &case.log.gps);
+    io::write_logs(&args.out, Some(&case.flight.samples), imu, gps)?;
+    let files = write_comparison(&args.out, &case, &runs, !args.no_plots)?;
     io::write_text(
         &args.out.join("scenario.toml"),
         &toml::to_string(&scenario)?,
     )?;
-    if !args.no_plots {
-        let plot_runs: Vec<PlotRun> = runs
-            .iter()
-            .map(|(label, run, _)| PlotRun {
-                label,
-                estimates: &run.estimates,
-                truth,
-            })
-            .collect();
-        let files = write_figures(&args.out, &flight.samples, &plot_runs)?;
-        println!("{} plots written", files.len());
-    }
+    let plots = files
+        .iter()
+        .filter(|f| f.extension() == Some("png".as_ref()));
+    println!("{} plots written", plots.count());
     println!(
         "outputs in {} (total wall time {:.2} s)",
         args.out.display(),

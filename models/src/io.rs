@@ -622,6 +622,26 @@ pub fn write_innovations(path: &Path, innovations: &[Innovation<NZ>]) -> Result<
     write_rows(path, &h, rows)
 }
 
+/// Writes the logs of a (simulated) flight into `dir`: `truth.csv` if `truth` is given,
+/// `imu.csv` and `gps.csv`; returns the files written.
+pub fn write_logs(
+    dir: &Path,
+    truth: Option<&[TruthSample]>,
+    imu: &[ImuSample],
+    gps: &[GpsFix],
+) -> Result<Vec<std::path::PathBuf>, IoError> {
+    let mut files = Vec::new();
+    if let Some(truth) = truth {
+        files.push(dir.join("truth.csv"));
+        write_truth(&files[0], truth)?;
+    }
+    let (i, g) = (dir.join("imu.csv"), dir.join("gps.csv"));
+    write_imu(&i, imu)?;
+    write_gps(&g, gps)?;
+    files.extend([i, g]);
+    Ok(files)
+}
+
 /// Writes a text file (e.g. the printed table) next to the logs.
 pub fn write_text(path: &Path, text: &str) -> Result<(), IoError> {
     let err = |source| IoError::File {

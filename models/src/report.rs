@@ -7,10 +7,74 @@ use nalgebra::SVector;
 
 use crate::earth::radii;
 use crate::ins::{quaternion, NX};
+use crate::io::{write_estimates, write_innovations, write_text, IoError};
 use crate::metrics::{state_error, RunMetrics, StateError};
 use crate::plots::{stacked_plot, Panel, PlotError, Series};
 use crate::rocket::TruthSample;
-use crate::scenario::Estimate;
+use crate::scenario::{Estimate, FilterRun, NamedRun, Rd08Case};
+
+/// A report that could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A CSV or text file.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// A figure.
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+}
+
+/// [`format_table`] of a comparison's runs.
+pub fn comparison_table(runs: &[NamedRun]) -> String {
+    format_table(
+        &runs
+            .iter()
+            .map(|r| (r.label.clone(), r.metrics.clone()))
+            .collect::<Vec<_>>(),
+    )
+}
+
+/// Writes `estimates_{stem}.csv` and, if the run fused any GPS fix,
+/// `innovations_{stem}.csv` into `dir`; returns the files written.
+pub fn write_run(dir: &Path, stem: &str, run: &FilterRun) -> Result<Vec<PathBuf>, IoError> {
+    let mut files = vec![dir.join(format!("estimates_{stem}.csv"))];
+    write_estimates(&files[0], &run.estimates)?;
+    if !run.innovations.is_empty() {
+        files.push(dir.join(format!("innovations_{stem}.csv")));
+        write_innovations(&files[1], &run.innovations)?;
+    }
+    Ok(files)
+}
+
+/// Writes a comparison into `dir`: every run's estimates and innovations
+/// ([`write_run`]), the table as `table.md`, and, if `plots`, the figures
+/// ([`write_figures`], the first run's ±3σ). Returns the files written.
+pub fn write_comparison(
+    dir: &Path,
+    case: &Rd08Case,
+    runs: &[NamedRun],
+    plots: bool,
+) -> Result<Vec<PathBuf>, ReportError> {
+    let mut files = Vec::new();
+    for r in runs {
+        files.extend(write_run(dir, &r.stem(), &r.run)?);
+    }
+    let table = dir.join("table.md");
+    write_text(&table, &comparison_table(runs))?;
+    files.push(table);
+    if plots {
+        let plot_runs: Vec<PlotRun> = runs
+            .iter()
+            .map(|r| PlotRun {
+                label: &r.label,
+                estimates: &r.run.estimates,
+                truth: &case.truth,
+            })
+            .collect();
+        files.extend(write_figures(dir, &case.flight.samples, &plot_runs)?);
+    }
+    Ok(files)
+}
 
 /// Formats runs side by side: one column per run, one row per metric.
 pub fn format_table(runs: &[(String, RunMetrics)]) -> String {

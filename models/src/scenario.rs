@@ -258,21 +258,30 @@ impl Scenario {
     }
 
     /// Builds the configured engine at `x̂₀` with `P₀` (tangent `P₀` for the error-state
-    /// engines, `J P₀ Jᵀ` with `J = ∂(x ⊟ x̂₀)/∂x`).
+    /// engines, `J P₀ Jᵀ` with `J = ∂(x ⊟ x̂₀)/∂x`), at time 0.
     pub fn build_filter(&self, x0_hat: SVector<f64, NX>) -> Result<InsFilter, FilterError> {
+        self.build_filter_at(x0_hat, 0.0)
+    }
+
+    /// [`Scenario::build_filter`] at time `t0` (the first IMU time of a log).
+    pub fn build_filter_at(
+        &self,
+        x0_hat: SVector<f64, NX>,
+        t0: f64,
+    ) -> Result<InsFilter, FilterError> {
         let propagator = Continuous::new(Ins);
         let p0 = self.p0_ambient();
         let space = InsSpace::default();
         Ok(match self.engine {
             EngineKind::Ekf => InsFilter::Ekf(
-                Ekf::ekf(propagator, space, x0_hat, p0, self.process_noise(), 0.0)?
+                Ekf::ekf(propagator, space, x0_hat, p0, self.process_noise(), t0)?
                     .with_config(self.filter)?,
             ),
             EngineKind::Eskf => {
                 let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &space, &x0_hat);
                 let p0t = j * p0 * j.transpose();
                 InsFilter::Eskf(
-                    Eskf::eskf(propagator, space, x0_hat, p0t, self.process_noise(), 0.0)?
+                    Eskf::eskf(propagator, space, x0_hat, p0t, self.process_noise(), t0)?
                         .with_config(self.filter)?,
                 )
             }
@@ -293,6 +302,49 @@ pub struct Rd08Case {
 }
 
 impl Rd08Case {
+    /// A case from logs: a truth trajectory, IMU and GPS data, and the sensors' true
+    /// constant biases (`gyro`, `accel`). The case covers the IMU samples inside the truth's
+    /// span; the truth is kept at those IMU times only, so each estimate has its true
+    /// state ([`CaseError::TruthGrid`] if one is missing).
+    pub fn from_logs(
+        truth: &[TruthSample],
+        imu: &[ImuSample],
+        gps: Vec<GpsFix>,
+        (gyro_bias, accel_bias): (Vector3<f64>, Vector3<f64>),
+    ) -> Result<Self, CaseError> {
+        const TOL: f64 = 1e-6;
+        let (Some(first), Some(last)) = (truth.first(), truth.last()) else {
+            return Err(CaseError::Sensors(SensorError::EmptyTruth));
+        };
+        let inside: Vec<ImuSample> = imu
+            .iter()
+            .filter(|s| s.t >= first.t - TOL && s.t <= last.t + TOL)
+            .copied()
+            .collect();
+        let mut samples = Vec::with_capacity(inside.len());
+        let mut k = 0;
+        for s in &inside {
+            while k < truth.len() && truth[k].t < s.t - TOL {
+                k += 1;
+            }
+            match truth.get(k) {
+                Some(x) if (x.t - s.t).abs() <= TOL => samples.push(*x),
+                _ => return Err(CaseError::TruthGrid { t: s.t }),
+            }
+        }
+        let states = truth_states(&samples, &gyro_bias, &accel_bias);
+        Ok(Rd08Case {
+            flight: Trajectory { samples },
+            log: SensorLog {
+                imu: inside,
+                gps,
+                true_gyro_bias: gyro_bias,
+                true_accel_bias: accel_bias,
+            },
+            truth: states,
+        })
+    }
+
     /// The true biases `[gx, gy, gz, ax, ay, az]`.
     pub fn bias_sizes(&self) -> [f64; 6] {
         let (g, a) = (self.log.true_gyro_bias, self.log.true_accel_bias);
@@ -312,6 +364,12 @@ pub enum CaseError {
     /// A filter step failed.
     #[error("filter: {0}")]
     Filter(#[from] FilterError),
+    /// An IMU time inside the truth's span with no truth sample at it (within 1 µs).
+    #[error("the truth has no sample at IMU time t = {t} s: the truth must be sampled on the IMU grid (or a finer one containing it)")]
+    TruthGrid {
+        /// The IMU time.
+        t: f64,
+    },
     /// The estimates do not line up with the truth grid.
     #[error("{estimates} estimates for {truth} truth samples")]
     Misaligned {
@@ -361,21 +419,36 @@ impl Scenario {
     }
 
     /// Runs the configured engine on `case`, with GPS or unaided, from the scenario's
-    /// initial estimate, and scores it against the truth.
+    /// initial estimate (at the first truth time), and scores it against the truth.
     pub fn run(
         &self,
         case: &Rd08Case,
         with_gps: bool,
     ) -> Result<(FilterRun, RunMetrics), CaseError> {
+        self.run_observed(case, with_gps, &mut ())
+    }
+
+    /// [`Scenario::run`], reporting progress to `observer`.
+    pub fn run_observed(
+        &self,
+        case: &Rd08Case,
+        with_gps: bool,
+        observer: &mut dyn RunObserver,
+    ) -> Result<(FilterRun, RunMetrics), CaseError> {
+        let (Some(first), Some(last)) = (case.flight.samples.first(), case.flight.samples.last())
+        else {
+            return Err(CaseError::Sensors(SensorError::EmptyTruth));
+        };
         let x0_hat = self.initial_estimate(&case.truth[0]);
-        let mut filter = self.build_filter(x0_hat)?;
+        let mut filter = self.build_filter_at(x0_hat, first.t)?;
         let gps = with_gps.then_some(&case.log.gps[..]);
-        let run = run_filter(
+        let run = run_filter_observed(
             &mut filter,
             &case.log.imu,
             gps,
             &self.gps_model(),
-            case.flight.duration(),
+            last.t,
+            observer,
         )?;
         if run.estimates.len() != case.truth.len() {
             return Err(CaseError::Misaligned {
@@ -386,13 +459,83 @@ impl Scenario {
         let metrics = run_metrics(&run, &case.truth, case.bias_sizes());
         Ok((run, metrics))
     }
+
+    /// The comparison the RD-08 example and the `fusekit compare` command print: each of
+    /// `engines` with GPS (labelled e.g. "EKF + GPS"), then the first engine unaided
+    /// ("INS only"), all from the same initial estimate on the same data.
+    pub fn compare(
+        &self,
+        case: &Rd08Case,
+        engines: &[EngineKind],
+        observer: &mut dyn RunObserver,
+    ) -> Result<Vec<NamedRun>, CaseError> {
+        let mut plan: Vec<(String, EngineKind, bool)> = engines
+            .iter()
+            .map(|&e| (format!("{} + GPS", e.name().to_uppercase()), e, true))
+            .collect();
+        if let Some(&first) = engines.first() {
+            plan.push(("INS only".to_string(), first, false));
+        }
+        let span = |s: Option<&TruthSample>| s.map_or(f64::NAN, |s| s.t);
+        let (t0, t1) = (
+            span(case.flight.samples.first()),
+            span(case.flight.samples.last()),
+        );
+        plan.into_iter()
+            .map(|(label, engine, with_gps)| {
+                observer.started(&label, t0, t1);
+                let scenario = Scenario {
+                    engine,
+                    ..self.clone()
+                };
+                let (run, metrics) = scenario.run_observed(case, with_gps, observer)?;
+                Ok(NamedRun {
+                    label,
+                    run,
+                    metrics,
+                })
+            })
+            .collect()
+    }
 }
+
+/// One labelled run of a comparison.
+#[derive(Debug, Clone)]
+pub struct NamedRun {
+    /// Its label (a table column, a legend entry, a file-name stem).
+    pub label: String,
+    /// What the filter produced.
+    pub run: FilterRun,
+    /// Its scores against the truth.
+    pub metrics: RunMetrics,
+}
+
+impl NamedRun {
+    /// The label as a file-name stem: "EKF + GPS" → "ekf_gps".
+    pub fn stem(&self) -> String {
+        self.label
+            .to_lowercase()
+            .replace(" + ", "_")
+            .replace(' ', "_")
+    }
+}
+
+/// Watches a filter run (for progress bars); every method defaults to doing nothing.
+pub trait RunObserver {
+    /// A run labelled `label` starts; it will cover `t_start..t_end` (s).
+    fn started(&mut self, _label: &str, _t_start: f64, _t_end: f64) {}
+    /// The filter reached time `t` (called after every IMU step).
+    fn step(&mut self, _t: f64) {}
+}
+
+/// The observer that watches nothing.
+impl RunObserver for () {}
 
 /// The INS with any engine, chosen at run time ([`Scenario::engine`]).
 // Every variant holds a few kB of fixed-size matrices; boxing would only add a pointer
 // chase to each step.
 #[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub enum InsFilter {
     /// Additive EKF.
     Ekf(Ekf<Continuous<Ins>, InsSpace, NX, NE, NU>),
@@ -472,15 +615,27 @@ impl FilterRun {
     }
 }
 
-/// Feeds IMU samples (and, if given, GPS fixes) to `filter` up to `t_end`, recording the
-/// estimate after every IMU step. GPS fixes stamped between IMU samples are fused at their
-/// own time (the filter is propagated to the stamp with the interval's input).
+/// Feeds IMU samples (and, if given, GPS fixes) to `filter` up to time `t_end`, recording
+/// the estimate after every IMU step. GPS fixes stamped between IMU samples are fused at
+/// their own time (the filter is propagated to the stamp with the interval's input).
 pub fn run_filter<F: Filter<NX, NE, NU>>(
     filter: &mut F,
     imu: &[ImuSample],
     gps: Option<&[GpsFix]>,
     gps_model: &Gps,
     t_end: f64,
+) -> Result<FilterRun, FilterError> {
+    run_filter_observed(filter, imu, gps, gps_model, t_end, &mut ())
+}
+
+/// [`run_filter`], telling `observer` the time after every IMU step.
+pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
+    filter: &mut F,
+    imu: &[ImuSample],
+    gps: Option<&[GpsFix]>,
+    gps_model: &Gps,
+    t_end: f64,
+    observer: &mut dyn RunObserver,
 ) -> Result<FilterRun, FilterError> {
     let mut run = FilterRun::default();
     let mut busy = std::time::Duration::ZERO;
@@ -522,6 +677,7 @@ pub fn run_filter<F: Filter<NX, NE, NU>>(
             x: filter.estimate(),
             p: filter.covariance(),
         });
+        observer.step(filter.time());
     }
     run.wall_time_s = busy.as_secs_f64();
     Ok(run)
