@@ -9,7 +9,8 @@
 //! - [`scalar`], [`dual`], [`autodiff`]: the generic scalar, dual numbers, Jacobian helpers;
 //! - [`model`], [`manifold`]: process / measurement models and state spaces with `⊞`/`⊟`;
 //! - [`engine`]: the filters and their numerical policy;
-//! - [`stats`]: NEES/NIS and χ² bounds; [`testing`]: the conformance suite for user models.
+//! - [`stats`]: NEES/NIS and χ² bounds; [`testing`]: the conformance suite for user models;
+//! - [`montecarlo`]: the parallel Monte Carlo harness and its ANEES / ANIS / RMS reducers.
 #![deny(missing_docs)]
 
 pub mod autodiff;
@@ -18,6 +19,7 @@ pub mod engine;
 pub mod error;
 pub mod manifold;
 pub mod model;
+pub mod montecarlo;
 pub mod scalar;
 pub mod stats;
 pub mod testing;
@@ -33,6 +35,7 @@ pub use model::{
     Continuous, Discrete, DiscreteProcessModel, Integrator, MeasurementModel, ProcessModel,
     Propagator, Transition,
 };
+pub use montecarlo::{Campaign, MonteCarlo, Observer, RunIndex};
 pub use scalar::Scalar;
 
 /// The README's code blocks, run as doctests.
