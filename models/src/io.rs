@@ -255,7 +255,7 @@ impl<const C: usize> Table<C> {
             Some(r) => Err(IoError::OutOfRange {
                 path: self.path.clone(),
                 line: r.line,
-                column: self.columns[k],
+                column: self.columns[k] + 1,
                 name: names[k],
                 value: r.values[k],
                 range,
@@ -427,7 +427,7 @@ pub fn parse_truth(
                 return Err(IoError::Quaternion {
                     path: table.path.clone(),
                     line: r.line,
-                    column: table.columns[7],
+                    column: table.columns[7] + 1,
                     norm,
                 });
             }

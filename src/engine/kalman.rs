@@ -202,6 +202,7 @@ where
         if self.config.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
+        check_bounded("squared norm of the predicted covariance", &p)?;
         if let Some(history) = &mut self.history {
             history.push(PredictRecord {
                 t0: self.t,
@@ -277,6 +278,7 @@ where
         if self.config.normalization != Normalization::Never {
             self.space.normalize(&mut x);
         }
+        check_bounded("squared norm of the updated covariance", &p)?;
         self.x = x;
         self.p = p;
         Ok(record)
@@ -287,8 +289,7 @@ where
     }
 
     fn covariance(&self) -> SMatrix<f64, D, D> {
-        let j: SMatrix<f64, D, K> = chart_jacobian(&self.chart, &self.space, &self.x);
-        j * self.p * j.transpose()
+        tangent_covariance(&self.chart, &self.space, &self.x, &self.p)
     }
 }
 
@@ -318,5 +319,31 @@ where
                 }
             })
             .collect())
+    }
+}
+
+/// The covariance `J P Jᵀ` in the model's tangent space, `J = ∂(x ⊞_chart δ ⊟ x)/∂δ`.
+fn tangent_covariance<C, Sp, const N: usize, const K: usize, const D: usize>(
+    chart: &C,
+    space: &Sp,
+    x: &SVector<f64, N>,
+    p: &SMatrix<f64, K, K>,
+) -> SMatrix<f64, D, D>
+where
+    C: StateSpace<N, K>,
+    Sp: StateSpace<N, D>,
+{
+    let j: SMatrix<f64, D, K> = chart_jacobian(chart, space, x);
+    j * p * j.transpose()
+}
+
+/// A covariance can be finite yet so large that any product with it overflows (a
+/// diverged step, e.g. an absurd input), so that `covariance()` would report infinities.
+/// A finite squared Frobenius norm bounds every entry by ~1e154: cheap, and enough.
+fn check_bounded<const K: usize>(what: &'static str, p: &SMatrix<f64, K, K>) -> Result<()> {
+    if p.norm_squared().is_finite() {
+        Ok(())
+    } else {
+        Err(FilterError::NonFinite { what, index: 0 })
     }
 }
