@@ -13,6 +13,14 @@ pub enum FilterError {
         /// The first offending element (row-major for matrices).
         index: usize,
     },
+    /// A computed quantity is finite but so large that its squared norm overflows
+    /// (entries ≳ 1e154): a diverged step, e.g. after an absurd input. Any further product
+    /// with it (a normalisation, `J P Jᵀ`) would overflow, so the step is refused.
+    #[error("{what} diverged: its squared norm overflows")]
+    Overflow {
+        /// Which quantity (e.g. "predicted covariance").
+        what: &'static str,
+    },
     /// A matrix that must be symmetric positive definite is not (its Cholesky failed).
     #[error("{which} is not positive definite")]
     NotPositiveDefinite {
@@ -52,5 +60,20 @@ pub(crate) fn check_finite<'a>(
     match values.into_iter().position(|v| !v.is_finite()) {
         Some(index) => Err(FilterError::NonFinite { what, index }),
         None => Ok(()),
+    }
+}
+
+/// Returns `Overflow { what }` when the squared norm of `values` is not finite (and
+/// `NonFinite` first if an entry is): finite values can still be unusable.
+pub(crate) fn check_bounded<'a>(
+    what: &'static str,
+    values: impl IntoIterator<Item = &'a f64> + Clone,
+) -> Result<()> {
+    check_finite(what, values.clone())?;
+    let squared: f64 = values.into_iter().map(|v| v * v).sum();
+    if squared.is_finite() {
+        Ok(())
+    } else {
+        Err(FilterError::Overflow { what })
     }
 }

@@ -224,11 +224,19 @@ fn non_finite_noise_or_prediction_is_rejected() {
     for r in on_both!(|f| f.update(&LogOfNegative, &SVector::<f64, 1>::new(0.0))) {
         assert!(matches!(r, Err(FilterError::NonFinite { .. })), "{r:?}");
     }
-    // A model that overflows on predict.
+    // A model whose prediction is finite (≈ 1e300) but unusable: its squared norm overflows.
     let mut f = Kalman::ekf(Discrete(Explodes), Euclidean, x0(), p0(), noise(), 0.0).unwrap();
     let before = snapshot(&f);
     let r = f.predict(&Vector2::zeros(), 0.1);
-    assert!(matches!(r, Err(FilterError::NonFinite { .. })), "{r:?}");
+    assert!(
+        matches!(
+            r,
+            Err(FilterError::Overflow {
+                what: "predicted state"
+            })
+        ),
+        "{r:?}"
+    );
     assert_eq!(snapshot(&f), before);
 }
 

@@ -6,11 +6,9 @@
 use std::sync::OnceLock;
 use std::time::Instant;
 
-use fusekit::engine::Ukf;
-use fusekit::manifold::chart_jacobian;
-use fusekit::{Continuous, Euclidean, Filter, KalmanConfig};
+use fusekit::{Filter, KalmanConfig};
 use fusekit_models::earth::{earth_rate_ned, euler_to_quat, normal_gravity, radii};
-use fusekit_models::ins::{Ins, InsSpace, NE, NX};
+use fusekit_models::ins::{NE, NX};
 use fusekit_models::io::{self, parse_gps, parse_imu, parse_truth, IoError, ReadOptions};
 use fusekit_models::rocket::{Rocket, TruthSample};
 use fusekit_models::scenario::{
@@ -654,22 +652,6 @@ fn checkpoint_and_resume_is_bitwise_identical() {
         let (whole, resumed) = split_run(filter, case, n);
         assert_bitwise_equal(engine.name(), &whole, &resumed);
     }
-    // The UKF (not a scenario engine): its sigma-point scratch is rebuilt after loading.
-    let scenario = Scenario::default();
-    let x0 = scenario.initial_estimate(&case.truth[0]);
-    let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &InsSpace::default(), &x0);
-    let p0 = j * scenario.p0_ambient() * j.transpose();
-    let ukf = Ukf::new(
-        Continuous::new(Ins),
-        InsSpace::default(),
-        x0,
-        p0,
-        scenario.process_noise(),
-        0.0,
-    )
-    .unwrap();
-    let (whole, resumed) = split_run(ukf, case, 300);
-    assert_bitwise_equal("ukf", &whole, &resumed);
     // The configuration travels too.
     let text = toml::to_string(&gated()).unwrap();
     assert_eq!(Scenario::from_toml_str(&text).unwrap(), gated());

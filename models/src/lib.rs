@@ -7,6 +7,7 @@ pub mod earth;
 pub mod ins;
 pub mod io;
 pub mod metrics;
+pub mod pad;
 pub mod plots;
 pub mod report;
 pub mod rocket;

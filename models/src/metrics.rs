@@ -105,8 +105,10 @@ pub struct RunMetrics {
     pub rejected: usize,
     /// Filter wall time (s).
     pub wall_time_s: f64,
-    /// Wall time per IMU step (s).
+    /// Wall time per IMU step (s): predicts only.
     pub time_per_step_s: f64,
+    /// Wall time per GPS update (s): the update alone, without the predict to its stamp.
+    pub time_per_update_s: f64,
 }
 
 /// Computes [`RunMetrics`] of `run` against `truth` (true 16-states on the same time grid
@@ -161,6 +163,7 @@ pub fn run_metrics(
         nis_bounds: (!accepted.is_empty()).then(|| chi2_mean_bounds(0.95, 3, accepted.len())),
         rejected: run.rejected(),
         wall_time_s: run.wall_time_s,
-        time_per_step_s: run.wall_time_s / run.steps.max(1) as f64,
+        time_per_step_s: run.predict_time_s / run.steps.max(1) as f64,
+        time_per_update_s: run.update_time_s / run.innovations.len().max(1) as f64,
     }
 }

@@ -157,12 +157,13 @@ pub fn format_table(runs: &[(String, RunMetrics)]) -> String {
         ),
         ("GPS fixes gated", Box::new(|m| m.rejected.to_string())),
         (
-            "wall time (ms) / per IMU step (µs)",
+            "wall time (ms) / per IMU step / per GPS update (µs)",
             Box::new(|m| {
                 format!(
-                    "{:.1} / {:.2}",
+                    "{:.1} / {:.2} / {:.2}",
                     m.wall_time_s * 1e3,
-                    m.time_per_step_s * 1e6
+                    m.time_per_step_s * 1e6,
+                    m.time_per_update_s * 1e6
                 )
             }),
         ),

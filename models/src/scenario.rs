@@ -12,8 +12,13 @@
 //! - **Without GPS**: the same engine and initial estimate, predict only (unaided INS).
 //! - **Inputs over a step**: the mean of the IMU samples at both ends of the interval, held
 //!   over the step (what an IMU that integrates over its sample interval reports).
+//! - **Before ignition**: nothing, as in the paper (a cold start at ignition), unless
+//!   [`Scenario::pad`] asks for a static wait on the pad with zero-velocity and
+//!   known-position pseudo-measurements ([`crate::pad`]).
 
-use fusekit::engine::{Ekf, Eskf};
+use fusekit::engine::{
+    CholeskyRepair, Ekf, Eskf, SigmaPoints, SmoothedEstimate, Smoother, Ukf, UkfConfig,
+};
 use fusekit::manifold::{chart_jacobian, Euclidean};
 use fusekit::{
     Continuous, Filter, FilterError, Innovation, InputNoiseScaling, KalmanConfig, MeasurementModel,
@@ -27,6 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::ins::{Gps, Ins, InsSpace, GYRO_BIAS, NE, NU, NX, NZ};
 use crate::metrics::{run_metrics, RunMetrics};
+use crate::pad::{align, pad_truth, PadAlignment, PadReport};
 use crate::rocket::{Rocket, SimConfig, SimError, Trajectory, TruthSample};
 use crate::sensors::{simulate_sensors, GpsFix, ImuSample, SensorConfig, SensorError, SensorLog};
 
@@ -39,17 +45,21 @@ pub enum EngineKind {
     Ekf,
     /// The error-state (multiplicative quaternion) EKF, 15 error states.
     Eskf,
+    /// The unscented Kalman filter on the 15-dim tangent space (sigma points mapped by ⊞,
+    /// means by the quaternion Karcher mean).
+    Ukf,
 }
 
 impl EngineKind {
     /// Every engine, in display order.
-    pub const ALL: [EngineKind; 2] = [EngineKind::Ekf, EngineKind::Eskf];
+    pub const ALL: [EngineKind; 3] = [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf];
 
     /// Short name, as accepted on command lines.
     pub fn name(self) -> &'static str {
         match self {
             EngineKind::Ekf => "ekf",
             EngineKind::Eskf => "eskf",
+            EngineKind::Ukf => "ukf",
         }
     }
 }
@@ -60,7 +70,7 @@ impl std::str::FromStr for EngineKind {
         Self::ALL
             .into_iter()
             .find(|k| k.name() == s.trim().to_ascii_lowercase())
-            .ok_or_else(|| format!("unknown engine '{s}' (expected one of: ekf, eskf)"))
+            .ok_or_else(|| format!("unknown engine '{s}' (expected one of: ekf, eskf, ukf)"))
     }
 }
 
@@ -148,6 +158,14 @@ pub struct Scenario {
     pub initial_error: InitialError,
     /// Sensor models (Table 2).
     pub sensors: SensorConfig,
+    /// The UKF's sigma-point rule (used when `engine = "ukf"`).
+    pub sigma_points: SigmaPoints,
+    /// The UKF's policy for a covariance that loses positive definiteness.
+    pub cholesky_repair: CholeskyRepair,
+    /// Also run the fixed-interval smoother (RTS; unscented RTS for the UKF) over the run.
+    pub smoother: bool,
+    /// The pre-launch wait on the pad (off by default: the paper's cold start).
+    pub pad: PadAlignment,
 }
 
 impl Default for Scenario {
@@ -161,6 +179,10 @@ impl Default for Scenario {
             initial_sigma: InitialSigma::default(),
             initial_error: InitialError::Paper,
             sensors: SensorConfig::default(),
+            sigma_points: SigmaPoints::default(),
+            cholesky_repair: CholeskyRepair::default(),
+            smoother: false,
+            pad: PadAlignment::default(),
         }
     }
 }
@@ -186,6 +208,7 @@ impl Scenario {
                 s.duration_s
             )));
         }
+        s.pad.validate().map_err(ScenarioError::Invalid)?;
         Ok(s)
     }
 
@@ -258,7 +281,7 @@ impl Scenario {
     }
 
     /// Builds the configured engine at `x̂₀` with `P₀` (tangent `P₀` for the error-state
-    /// engines, `J P₀ Jᵀ` with `J = ∂(x ⊟ x̂₀)/∂x`), at time 0.
+    /// and unscented engines, `J P₀ Jᵀ` with `J = ∂(x ⊟ x̂₀)/∂x`), at time 0.
     pub fn build_filter(&self, x0_hat: SVector<f64, NX>) -> Result<InsFilter, FilterError> {
         self.build_filter_at(x0_hat, 0.0)
     }
@@ -272,20 +295,29 @@ impl Scenario {
         let propagator = Continuous::new(Ins);
         let p0 = self.p0_ambient();
         let space = InsSpace::default();
-        Ok(match self.engine {
+        let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &space, &x0_hat);
+        let p0_tangent = j * p0 * j.transpose();
+        let noise = self.process_noise();
+        let mut filter = match self.engine {
             EngineKind::Ekf => InsFilter::Ekf(
-                Ekf::ekf(propagator, space, x0_hat, p0, self.process_noise(), t0)?
+                Ekf::ekf(propagator, space, x0_hat, p0, noise, t0)?.with_config(self.filter)?,
+            ),
+            EngineKind::Eskf => InsFilter::Eskf(
+                Eskf::eskf(propagator, space, x0_hat, p0_tangent, noise, t0)?
                     .with_config(self.filter)?,
             ),
-            EngineKind::Eskf => {
-                let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &space, &x0_hat);
-                let p0t = j * p0 * j.transpose();
-                InsFilter::Eskf(
-                    Eskf::eskf(propagator, space, x0_hat, p0t, self.process_noise(), t0)?
-                        .with_config(self.filter)?,
-                )
-            }
-        })
+            EngineKind::Ukf => InsFilter::Ukf(
+                Ukf::new(propagator, space, x0_hat, p0_tangent, noise, t0)?.with_config(
+                    UkfConfig {
+                        sigma_points: self.sigma_points,
+                        repair: self.cholesky_repair,
+                        kalman: self.filter,
+                    },
+                )?,
+            ),
+        };
+        filter.record_history(self.smoother);
+        Ok(filter)
     }
 }
 
@@ -305,7 +337,8 @@ impl Rd08Case {
     /// A case from logs: a truth trajectory, IMU and GPS data, and the sensors' true
     /// constant biases (`gyro`, `accel`). The case covers the IMU samples inside the truth's
     /// span; the truth is kept at those IMU times only, so each estimate has its true
-    /// state ([`CaseError::TruthGrid`] if one is missing).
+    /// state ([`CaseError::TruthGrid`] if one is missing). IMU samples before the truth
+    /// starts are kept for a pad alignment ([`Scenario::pad`]).
     pub fn from_logs(
         truth: &[TruthSample],
         imu: &[ImuSample],
@@ -316,14 +349,14 @@ impl Rd08Case {
         let (Some(first), Some(last)) = (truth.first(), truth.last()) else {
             return Err(CaseError::Sensors(SensorError::EmptyTruth));
         };
-        let inside: Vec<ImuSample> = imu
+        let kept: Vec<ImuSample> = imu
             .iter()
-            .filter(|s| s.t >= first.t - TOL && s.t <= last.t + TOL)
+            .filter(|s| s.t <= last.t + TOL)
             .copied()
             .collect();
-        let mut samples = Vec::with_capacity(inside.len());
+        let mut samples = Vec::with_capacity(kept.len());
         let mut k = 0;
-        for s in &inside {
+        for s in kept.iter().filter(|s| s.t >= first.t - TOL) {
             while k < truth.len() && truth[k].t < s.t - TOL {
                 k += 1;
             }
@@ -336,7 +369,7 @@ impl Rd08Case {
         Ok(Rd08Case {
             flight: Trajectory { samples },
             log: SensorLog {
-                imu: inside,
+                imu: kept,
                 gps,
                 true_gyro_bias: gyro_bias,
                 true_accel_bias: accel_bias,
@@ -364,6 +397,16 @@ pub enum CaseError {
     /// A filter step failed.
     #[error("filter: {0}")]
     Filter(#[from] FilterError),
+    /// A pad alignment was asked for, but the IMU log does not reach back far enough.
+    #[error("pad alignment of {wait} s needs IMU data from t = {needed} s, but the log starts at t = {first} s")]
+    NoPadData {
+        /// The configured wait (s).
+        wait: f64,
+        /// When the data would have to start (s).
+        needed: f64,
+        /// When the IMU log starts (s).
+        first: f64,
+    },
     /// An IMU time inside the truth's span with no truth sample at it (within 1 µs).
     #[error("the truth has no sample at IMU time t = {t} s: the truth must be sampled on the IMU grid (or a finer one containing it)")]
     TruthGrid {
@@ -411,15 +454,29 @@ impl Scenario {
         })
     }
 
-    /// Simulates the sensors on `flight` with the scenario's seed.
+    /// Simulates the sensors on `flight` with the scenario's seed — and, with a pad wait
+    /// ([`Scenario::pad`]), on the static truth before ignition too (the case's truth and
+    /// estimates still start at ignition).
     pub fn sense(&self, flight: Trajectory) -> Result<Rd08Case, CaseError> {
-        let log = simulate_sensors(&flight.samples, &self.sensor_config())?;
+        let first = flight
+            .samples
+            .first()
+            .ok_or(CaseError::Sensors(SensorError::EmptyTruth))?;
+        let log = if self.pad.duration_s > 0.0 {
+            let mut truth = pad_truth(first, self.pad.duration_s, self.sensors.imu_rate_hz);
+            truth.extend_from_slice(&flight.samples);
+            simulate_sensors(&truth, &self.sensor_config())?
+        } else {
+            simulate_sensors(&flight.samples, &self.sensor_config())?
+        };
         let truth = truth_states(&flight.samples, &log.true_gyro_bias, &log.true_accel_bias);
         Ok(Rd08Case { flight, log, truth })
     }
 
     /// Runs the configured engine on `case`, with GPS or unaided, from the scenario's
-    /// initial estimate (at the first truth time), and scores it against the truth.
+    /// initial estimate (at the first truth time, or `pad.duration_s` earlier for a pad
+    /// alignment), and scores it against the truth. With [`Scenario::smoother`] the run
+    /// also carries the smoothed estimates ([`FilterRun::smoothed`]).
     pub fn run(
         &self,
         case: &Rd08Case,
@@ -440,9 +497,25 @@ impl Scenario {
             return Err(CaseError::Sensors(SensorError::EmptyTruth));
         };
         let x0_hat = self.initial_estimate(&case.truth[0]);
-        let mut filter = self.build_filter_at(x0_hat, first.t)?;
+        let (mut filter, pad) = if self.pad.duration_s > 0.0 {
+            let needed = first.t - self.pad.duration_s;
+            let start = case.log.imu.iter().find(|s| s.t >= needed - 1e-9);
+            let Some(start) = start.filter(|s| s.t <= needed + 1.0 / self.pad.rate_hz) else {
+                return Err(CaseError::NoPadData {
+                    wait: self.pad.duration_s,
+                    needed,
+                    first: case.log.imu.first().map_or(f64::NAN, |s| s.t),
+                });
+            };
+            let mut filter = self.build_filter_at(x0_hat, start.t)?;
+            let site = case.truth[0].fixed_rows::<3>(crate::ins::POS).into_owned();
+            let report = align(&mut filter, &case.log.imu, &self.pad, &site, first.t)?;
+            (filter, report)
+        } else {
+            (self.build_filter_at(x0_hat, first.t)?, PadReport::default())
+        };
         let gps = with_gps.then_some(&case.log.gps[..]);
-        let run = run_filter_observed(
+        let mut run = run_filter_observed(
             &mut filter,
             &case.log.imu,
             gps,
@@ -450,6 +523,20 @@ impl Scenario {
             last.t,
             observer,
         )?;
+        run.pad = pad;
+        if self.smoother {
+            let started = std::time::Instant::now();
+            let smoothed = filter.smooth()?;
+            run.smooth_time_s = started.elapsed().as_secs_f64();
+            let on_grid = on_grid(&smoothed, &run.estimates);
+            if on_grid.len() != run.estimates.len() {
+                return Err(CaseError::Misaligned {
+                    estimates: on_grid.len(),
+                    truth: run.estimates.len(),
+                });
+            }
+            run.smoothed = Some(on_grid);
+        }
         if run.estimates.len() != case.truth.len() {
             return Err(CaseError::Misaligned {
                 estimates: run.estimates.len(),
@@ -461,8 +548,10 @@ impl Scenario {
     }
 
     /// The comparison the RD-08 example and the `fusekit compare` command print: each of
-    /// `engines` with GPS (labelled e.g. "EKF + GPS"), then the first engine unaided
-    /// ("INS only"), all from the same initial estimate on the same data.
+    /// `engines` with GPS (labelled e.g. "EKF + GPS"), followed by its smoothed pass
+    /// ("EKF + GPS + RTS", "UKF + GPS + URTS") when [`Scenario::smoother`] is on, then the
+    /// first engine unaided ("INS only"), all from the same initial estimate on the same
+    /// data.
     pub fn compare(
         &self,
         case: &Rd08Case,
@@ -481,21 +570,36 @@ impl Scenario {
             span(case.flight.samples.first()),
             span(case.flight.samples.last()),
         );
-        plan.into_iter()
-            .map(|(label, engine, with_gps)| {
-                observer.started(&label, t0, t1);
-                let scenario = Scenario {
-                    engine,
-                    ..self.clone()
+        let mut out = Vec::with_capacity(2 * plan.len());
+        for (label, engine, with_gps) in plan {
+            observer.started(&label, t0, t1);
+            let scenario = Scenario {
+                engine,
+                smoother: self.smoother && with_gps,
+                ..self.clone()
+            };
+            let (run, metrics) = scenario.run_observed(case, with_gps, observer)?;
+            let smoothed = run.smoothed_run().map(|s| {
+                let name = if engine == EngineKind::Ukf {
+                    "URTS"
+                } else {
+                    "RTS"
                 };
-                let (run, metrics) = scenario.run_observed(case, with_gps, observer)?;
-                Ok(NamedRun {
-                    label,
-                    run,
+                let metrics = run_metrics(&s, &case.truth, case.bias_sizes());
+                NamedRun {
+                    label: format!("{label} + {name}"),
+                    run: s,
                     metrics,
-                })
-            })
-            .collect()
+                }
+            });
+            out.push(NamedRun {
+                label,
+                run,
+                metrics,
+            });
+            out.extend(smoothed);
+        }
+        Ok(out)
     }
 }
 
@@ -541,20 +645,27 @@ pub enum InsFilter {
     Ekf(Ekf<Continuous<Ins>, InsSpace, NX, NE, NU>),
     /// Error-state EKF.
     Eskf(Eskf<Continuous<Ins>, InsSpace, NX, NE, NU>),
+    /// Unscented Kalman filter.
+    Ukf(Ukf<Continuous<Ins>, InsSpace, NX, NE, NU>),
+}
+
+/// Calls `$body` with `$f` bound to the engine inside an [`InsFilter`].
+macro_rules! each_engine {
+    ($filter:expr, $f:ident => $body:expr) => {
+        match $filter {
+            InsFilter::Ekf($f) => $body,
+            InsFilter::Eskf($f) => $body,
+            InsFilter::Ukf($f) => $body,
+        }
+    };
 }
 
 impl Filter<NX, NE, NU> for InsFilter {
     fn time(&self) -> f64 {
-        match self {
-            InsFilter::Ekf(f) => f.time(),
-            InsFilter::Eskf(f) => f.time(),
-        }
+        each_engine!(self, f => f.time())
     }
     fn predict(&mut self, u: &SVector<f64, NU>, dt: f64) -> fusekit::error::Result<()> {
-        match self {
-            InsFilter::Ekf(f) => f.predict(u, dt),
-            InsFilter::Eskf(f) => f.predict(u, dt),
-        }
+        each_engine!(self, f => f.predict(u, dt))
     }
     fn update<H, const M: usize>(
         &mut self,
@@ -564,22 +675,22 @@ impl Filter<NX, NE, NU> for InsFilter {
     where
         H: MeasurementModel<NX, M>,
     {
-        match self {
-            InsFilter::Ekf(f) => f.update(model, z),
-            InsFilter::Eskf(f) => f.update(model, z),
-        }
+        each_engine!(self, f => f.update(model, z))
     }
     fn estimate(&self) -> SVector<f64, NX> {
-        match self {
-            InsFilter::Ekf(f) => f.estimate(),
-            InsFilter::Eskf(f) => f.estimate(),
-        }
+        each_engine!(self, f => f.estimate())
     }
     fn covariance(&self) -> SMatrix<f64, NE, NE> {
-        match self {
-            InsFilter::Ekf(f) => f.covariance(),
-            InsFilter::Eskf(f) => f.covariance(),
-        }
+        each_engine!(self, f => f.covariance())
+    }
+}
+
+impl Smoother<NX, NE> for InsFilter {
+    fn record_history(&mut self, on: bool) {
+        each_engine!(self, f => f.record_history(on))
+    }
+    fn smooth(&self) -> fusekit::error::Result<Vec<SmoothedEstimate<NX, NE>>> {
+        each_engine!(self, f => f.smooth())
     }
 }
 
@@ -604,11 +715,38 @@ pub struct FilterRun {
     /// Wall time spent inside the filter's predict and update calls (s); recording the
     /// estimates is not counted.
     pub wall_time_s: f64,
+    /// Of it, in predicts (IMU steps, and the partial steps to a GPS fix's stamp).
+    pub predict_time_s: f64,
+    /// Of it, in GPS updates.
+    pub update_time_s: f64,
     /// IMU steps taken.
     pub steps: usize,
+    /// What the pad alignment did before ignition (zeros without one).
+    pub pad: PadReport,
+    /// The smoothed estimates on the same grid as `estimates`, if the smoother ran.
+    pub smoothed: Option<Vec<Estimate>>,
+    /// Wall time of the smoothing pass (s).
+    pub smooth_time_s: f64,
 }
 
 impl FilterRun {
+    /// The smoothed pass as a run of its own (same innovations; its wall time is the
+    /// smoother's), for scoring and plotting like any run.
+    pub fn smoothed_run(&self) -> Option<FilterRun> {
+        let estimates = self.smoothed.clone()?;
+        Some(FilterRun {
+            estimates,
+            innovations: self.innovations.clone(),
+            wall_time_s: self.smooth_time_s,
+            predict_time_s: 0.0,
+            update_time_s: 0.0,
+            steps: self.steps,
+            pad: self.pad,
+            smoothed: None,
+            smooth_time_s: 0.0,
+        })
+    }
+
     /// GPS fixes rejected by the gate.
     pub fn rejected(&self) -> usize {
         self.innovations.iter().filter(|i| !i.accepted).count()
@@ -638,7 +776,7 @@ pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
     observer: &mut dyn RunObserver,
 ) -> Result<FilterRun, FilterError> {
     let mut run = FilterRun::default();
-    let mut busy = std::time::Duration::ZERO;
+    let (mut predicting, mut updating) = (std::time::Duration::ZERO, std::time::Duration::ZERO);
     run.estimates.push(Estimate {
         t: filter.time(),
         x: filter.estimate(),
@@ -664,13 +802,15 @@ pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
             let z = SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h);
             let started = std::time::Instant::now();
             filter.predict_to(&u, fix.t.max(filter.time()))?;
+            let predicted = std::time::Instant::now();
             let innovation = filter.update(gps_model, &z)?;
-            busy += started.elapsed();
+            predicting += predicted - started;
+            updating += predicted.elapsed();
             run.innovations.push(innovation);
         }
         let started = std::time::Instant::now();
         filter.predict_to(&u, b.t)?;
-        busy += started.elapsed();
+        predicting += started.elapsed();
         run.steps += 1;
         run.estimates.push(Estimate {
             t: filter.time(),
@@ -679,8 +819,30 @@ pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
         });
         observer.step(filter.time());
     }
-    run.wall_time_s = busy.as_secs_f64();
+    run.predict_time_s = predicting.as_secs_f64();
+    run.update_time_s = updating.as_secs_f64();
+    run.wall_time_s = run.predict_time_s + run.update_time_s;
     Ok(run)
+}
+
+/// The smoothed estimates at the times of `grid` (the smoother also reports the starts of
+/// the partial steps to GPS stamps between IMU samples; those are dropped).
+fn on_grid(smoothed: &[SmoothedEstimate<NX, NE>], grid: &[Estimate]) -> Vec<Estimate> {
+    let mut out = Vec::with_capacity(grid.len());
+    let mut k = 0;
+    for g in grid {
+        while k < smoothed.len() && smoothed[k].t < g.t - 1e-9 {
+            k += 1;
+        }
+        if let Some(s) = smoothed.get(k).filter(|s| (s.t - g.t).abs() <= 1e-9) {
+            out.push(Estimate {
+                t: s.t,
+                x: s.x,
+                p: s.p,
+            });
+        }
+    }
+    out
 }
 
 /// The input held over the interval between two IMU samples: their mean.

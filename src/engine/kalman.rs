@@ -8,7 +8,7 @@ use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
 use crate::dual::Dual;
-use crate::error::{check_finite, FilterError, Result};
+use crate::error::{check_bounded, check_finite, FilterError, Result};
 use crate::manifold::{chart_jacobian, Euclidean, StateSpace};
 use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
@@ -197,12 +197,11 @@ where
         let q = process_noise(&self.noise, &self.space, &self.chart, &self.x, &g, dt);
         let mut p = phi * self.p * phi.transpose() + q;
         p = (p + p.transpose()) * 0.5;
-        check_finite("predicted state", x.iter())?;
-        check_finite("predicted covariance", p.iter())?;
+        check_bounded("predicted state", x.iter())?;
+        check_bounded("predicted covariance", p.iter())?;
         if self.config.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
-        check_bounded("squared norm of the predicted covariance", &p)?;
         if let Some(history) = &mut self.history {
             history.push(PredictRecord {
                 t0: self.t,
@@ -273,12 +272,11 @@ where
             p = reset * p * reset.transpose();
         }
         p = (p + p.transpose()) * 0.5;
-        check_finite("updated state", x.iter())?;
-        check_finite("updated covariance", p.iter())?;
+        check_bounded("updated state", x.iter())?;
+        check_bounded("updated covariance", p.iter())?;
         if self.config.normalization != Normalization::Never {
             self.space.normalize(&mut x);
         }
-        check_bounded("squared norm of the updated covariance", &p)?;
         self.x = x;
         self.p = p;
         Ok(record)
@@ -335,15 +333,4 @@ where
 {
     let j: SMatrix<f64, D, K> = chart_jacobian(chart, space, x);
     j * p * j.transpose()
-}
-
-/// A covariance can be finite yet so large that any product with it overflows (a
-/// diverged step, e.g. an absurd input), so that `covariance()` would report infinities.
-/// A finite squared Frobenius norm bounds every entry by ~1e154: cheap, and enough.
-fn check_bounded<const K: usize>(what: &'static str, p: &SMatrix<f64, K, K>) -> Result<()> {
-    if p.norm_squared().is_finite() {
-        Ok(())
-    } else {
-        Err(FilterError::NonFinite { what, index: 0 })
-    }
 }

@@ -16,7 +16,7 @@ use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
 use crate::dual::Dual;
-use crate::error::{check_finite, FilterError, Result};
+use crate::error::{check_bounded, check_finite, FilterError, Result};
 use crate::manifold::{weighted_mean, StateSpace};
 use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
@@ -362,8 +362,8 @@ where
             input_jacobian_in_chart(&self.propagator, &self.space, &x0, u, self.t, dt);
         p += process_noise(&self.noise, &self.space, &self.space, &x0, &g, dt);
         p = (p + p.transpose()) * 0.5;
-        check_finite("predicted state", x.iter())?;
-        check_finite("predicted covariance", p.iter())?;
+        check_bounded("predicted state", x.iter())?;
+        check_bounded("predicted covariance", p.iter())?;
         if self.config.kalman.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
@@ -454,8 +454,8 @@ where
             p = reset * p * reset.transpose();
         }
         p = (p + p.transpose()) * 0.5;
-        check_finite("updated state", x.iter())?;
-        check_finite("updated covariance", p.iter())?;
+        check_bounded("updated state", x.iter())?;
+        check_bounded("updated covariance", p.iter())?;
         if self.config.kalman.normalization != Normalization::Never {
             self.space.normalize(&mut x);
         }
