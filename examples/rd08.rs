@@ -1,21 +1,28 @@
 //! The main job: the RD-08 sounding-rocket case of the reference paper.
 //!
-//! Simulates the 6-DOF flight, the IMU and GPS, runs the EKF with GPS fusion and the
-//! unaided INS on the same data, prints the comparison table, and writes CSV logs and the
-//! paper's figures into an output folder.
+//! Simulates the 6-DOF flight, the IMU and GPS, runs the chosen engines (EKF by default)
+//! with GPS fusion — and their smoothers with `--smooth` — and the unaided INS on the same
+//! data, prints the comparison table, and writes CSV logs and the paper's figures (plus
+//! engine-comparison figures) into an output folder. With `--runs N` it then repeats the
+//! comparison over N seeded sensor realisations and initial-estimate draws in parallel and
+//! prints the Monte Carlo table (RMS, bias settling, ANEES / ANIS with χ² bounds, cost).
 //!
 //! ```text
 //! cargo run --release --example rd08 -- --help
+//! cargo run --release --example rd08 -- --engines ekf,eskf,ukf --smooth --runs 100
 //! ```
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::{Parser, ValueEnum};
+use fusekit::engine::SigmaPoints;
+use fusekit::montecarlo::{MonteCarlo, ProgressObserver};
+use fusekit_models::campaign::{campaign_table, run_campaign};
 use fusekit_models::io;
 use fusekit_models::report::{comparison_table, write_comparison};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{EngineKind, QVariant, Scenario};
+use fusekit_models::scenario::{EngineKind, InitialError, QVariant, Scenario};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum QArg {
@@ -25,7 +32,29 @@ enum QArg {
     Literal,
 }
 
-/// Compare the GPS-aided EKF with the unaided INS on the RD-08 flight.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum InitArg {
+    /// Navigation states from the truth, biases zero (the paper's start).
+    Paper,
+    /// Every state drawn from N(x₀, P₀) with the run's seed (what a consistency test needs).
+    Drawn,
+    /// The true state.
+    Truth,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum SigmaArg {
+    /// Van der Merwe's scaled points (α = 1, β = 2, κ = 0).
+    Merwe,
+    /// Julier's points with κ = 3 − D.
+    Julier,
+    /// The spherical cubature rule.
+    Cubature,
+}
+
+/// Compare estimation engines (and the unaided INS) on the RD-08 flight.
+///
+/// One run by default; `--runs N` adds a seeded Monte Carlo campaign of N runs.
 #[derive(Parser, Debug)]
 #[command(version, about)]
 struct Args {
@@ -41,9 +70,33 @@ struct Args {
     /// Which process-noise variant of eq. 29 the filter uses.
     #[arg(long, value_enum, default_value = "consistent")]
     q: QArg,
-    /// Engine: ekf (the paper's additive 16-state EKF) or eskf (error-state EKF).
-    #[arg(long, default_value = "ekf")]
-    engine: EngineKind,
+    /// Engines, comma-separated: ekf (the paper's additive 16-state EKF), eskf (error-state
+    /// EKF, multiplicative quaternion), ukf (unscented, on the 15-dim tangent space).
+    #[arg(long, alias = "engine", value_delimiter = ',', default_value = "ekf")]
+    engines: Vec<EngineKind>,
+    /// Also run the fixed-interval smoothers (RTS for the EKFs, unscented RTS for the UKF).
+    #[arg(long)]
+    smooth: bool,
+    /// Seconds on the pad before ignition with zero-velocity and known-position
+    /// pseudo-measurements (0: the paper's cold start at ignition).
+    #[arg(long, default_value_t = 0.0)]
+    pad: f64,
+    /// 1σ of the surveyed rail attitude fused on the pad (deg); 0: zero velocity and
+    /// position only.
+    #[arg(long, default_value_t = 1.0)]
+    pad_attitude_sigma: f64,
+    /// The UKF's sigma-point rule.
+    #[arg(long, value_enum, default_value = "merwe")]
+    sigma_points: SigmaArg,
+    /// Initial estimate; default: `paper` for one run, `drawn` for a campaign.
+    #[arg(long, value_enum)]
+    init: Option<InitArg>,
+    /// Monte Carlo runs (seeds seed, seed + 1, …); 1 is the single comparison only.
+    #[arg(long, default_value_t = 1)]
+    runs: usize,
+    /// Threads for the campaign (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
     /// A scenario TOML file (missing keys take the paper's values); flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -67,12 +120,35 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         )?,
         None => Scenario::default(),
     };
+    let engines = args.engines.clone();
+    let Some(&main_engine) = engines.first() else {
+        return Err("--engines needs at least one engine".into());
+    };
     scenario.seed = args.seed;
     scenario.duration_s = args.duration;
-    scenario.engine = args.engine;
+    scenario.engine = main_engine;
+    scenario.smoother = args.smooth;
+    scenario.pad.duration_s = args.pad;
+    scenario.pad.attitude_sigma_deg = args.pad_attitude_sigma;
+    scenario.pad.validate()?;
+    scenario.sigma_points = match args.sigma_points {
+        SigmaArg::Merwe => SigmaPoints::default(),
+        SigmaArg::Julier => SigmaPoints::Julier { kappa: -12.0 },
+        SigmaArg::Cubature => SigmaPoints::Cubature,
+    };
     scenario.q_variant = match args.q {
         QArg::Consistent => QVariant::Consistent,
         QArg::Literal => QVariant::Literal,
+    };
+    let init = args.init.unwrap_or(if args.runs > 1 {
+        InitArg::Drawn
+    } else {
+        InitArg::Paper
+    });
+    scenario.initial_error = match init {
+        InitArg::Paper => InitialError::Paper,
+        InitArg::Drawn => InitialError::DrawnFromP0,
+        InitArg::Truth => InitialError::Truth,
     };
 
     // 1. Truth: the 6-DOF flight.
@@ -97,17 +173,18 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     );
 
     // 2. Sensors, then 3. the same engine and initial estimate with and without GPS.
-    let case = scenario.sense(flight)?;
-    let runs = scenario.compare(&case, &[scenario.engine], &mut ())?;
+    let case = scenario.sense(flight.clone())?;
+    let runs = scenario.compare(&case, &engines, &mut ())?;
     let table = comparison_table(&runs);
     println!(
-        "\nseed {}, {:.0} s, Q variant {:?}, {} IMU samples, {} GPS fixes, initial error {:?}\n",
+        "\nseed {}, {:.0} s, Q variant {:?}, {} IMU samples, {} GPS fixes, initial error {:?}, {}\n",
         scenario.seed,
         case.flight.duration(),
         scenario.q_variant,
         case.log.imu.len(),
         case.log.gps.len(),
-        scenario.initial_error
+        scenario.initial_error,
+        pad_words(&scenario, &runs[0].run.pad)
     );
     println!("{table}");
 
@@ -124,10 +201,51 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         .iter()
         .filter(|f| f.extension() == Some("png".as_ref()));
     println!("{} plots written", plots.count());
+
+    // 5. The Monte Carlo campaign.
+    if args.runs > 1 {
+        let mut mc = MonteCarlo::new(args.runs).with_seed(scenario.seed);
+        if let Some(n) = args.threads {
+            mc = mc.with_threads(n);
+        }
+        println!(
+            "\nMonte Carlo: {} runs (seeds {}…{}), engines {}, initial error {:?}",
+            args.runs,
+            scenario.seed,
+            scenario.seed + args.runs as u64 - 1,
+            engines
+                .iter()
+                .map(|e| e.name())
+                .collect::<Vec<_>>()
+                .join(","),
+            scenario.initial_error
+        );
+        let report = run_campaign(&scenario, &flight, &engines, &mc, &ProgressObserver::new())?;
+        let table = campaign_table(&report);
+        println!(
+            "{} runs ({} failed) on {} threads in {:.1} s\n\n{table}",
+            report.runs, report.failed, report.threads, report.wall_time_s
+        );
+        for (seed, why) in &report.failures {
+            println!("  failed: seed {seed}: {why}");
+        }
+        io::write_text(&args.out.join("montecarlo.md"), &table)?;
+    }
     println!(
         "outputs in {} (total wall time {:.2} s)",
         args.out.display(),
         started.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+fn pad_words(scenario: &Scenario, pad: &fusekit_models::pad::PadReport) -> String {
+    if scenario.pad.duration_s > 0.0 {
+        format!(
+            "{:.0} s pad alignment ({} pseudo-measurement pairs, {} gated)",
+            scenario.pad.duration_s, pad.updates, pad.rejected
+        )
+    } else {
+        "cold start at ignition".to_string()
+    }
 }

@@ -3,6 +3,7 @@
 #![deny(missing_docs)]
 
 pub mod atmosphere;
+pub mod campaign;
 pub mod earth;
 pub mod ins;
 pub mod io;

@@ -48,6 +48,19 @@ pub fn state_error(e: &Estimate, truth: &SVector<f64, NX>) -> StateError {
     }
 }
 
+/// The NEES (15 dof) of every estimate of `run` against `truth` (same grid); NaN where
+/// the covariance is singular.
+pub fn nees_series(run: &FilterRun, truth: &[SVector<f64, NX>]) -> Vec<f64> {
+    run.estimates
+        .iter()
+        .zip(truth)
+        .map(|(e, x)| {
+            let tangent: SVector<f64, NE> = InsSpace::default().minus(x, &e.x);
+            nees(&tangent, &e.p).unwrap_or(f64::NAN)
+        })
+        .collect()
+}
+
 /// RMS (over time) and final value of each error component.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct BlockSummary {

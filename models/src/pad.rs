@@ -6,18 +6,26 @@
 //! see gravity) and calibrates the gyro and accelerometer biases that are observable while
 //! static, before the flight starts — against the paper's cold start at ignition.
 //!
-//! What stays unobservable on a static pad: the heading (these gyros cannot sense Earth
-//! rate: their bias, 0.78 °/s, is 190 times larger), the gyro bias about the local vertical
-//! (it only turns the heading), and the accelerometer bias along the gravity direction
-//! against a tilt — the rocket points 85° up, so the vertical is nearly the body x (roll)
-//! axis.
+//! What stays unobservable on a static pad with only those two: the heading (these gyros
+//! cannot sense Earth rate: their bias, 0.78 °/s, is 190 times larger), the gyro bias about
+//! the local vertical (it only turns the heading), and the accelerometer bias along the
+//! gravity direction against a tilt — the rocket points 85° up, so the vertical is nearly
+//! the body x (roll) axis. Over a 60 s wait that roll-axis gyro bias turns the heading by
+//! tens of degrees, and the EKF's linearisation, far outside its small-angle regime, then
+//! believes in a heading it has not observed.
+//!
+//! A rocket on a rail knows one more thing: the rail's surveyed azimuth and elevation,
+//! i.e. its attitude up to the roll about the rail. [`PadAlignment::attitude_sigma_deg`]
+//! fuses that as a third pseudo-measurement ([`RailAttitude`]), which makes the heading
+//! and the roll-axis gyro bias observable on the pad (0 turns it off).
 
+use fusekit::manifold::{quat_conj, quat_log, quat_mul};
 use fusekit::{Filter, FilterError, MeasurementModel, Scalar};
-use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
 use crate::earth::{dcm_body_to_ned, earth_rate_ned, normal_gravity, radii};
-use crate::ins::{Gps, NE, NU, NX};
+use crate::ins::{quaternion, Gps, NE, NU, NX};
 use crate::rocket::TruthSample;
 use crate::scenario::imu_input;
 use crate::sensors::ImuSample;
@@ -35,16 +43,19 @@ pub struct PadAlignment {
     pub zero_velocity_sigma: f64,
     /// 1σ of the surveyed pad position, per axis (m).
     pub position_sigma_m: f64,
+    /// 1σ of the surveyed rail attitude, per axis (deg); 0 fuses no attitude.
+    pub attitude_sigma_deg: f64,
 }
 
 impl Default for PadAlignment {
-    /// Off (the paper's cold start); with `duration_s = 60`: 10 Hz, 0.01 m/s, 1 m.
+    /// Off (the paper's cold start); with a `duration_s`: 10 Hz, 0.01 m/s, 1 m, 1°.
     fn default() -> Self {
         Self {
             duration_s: 0.0,
             rate_hz: 10.0,
             zero_velocity_sigma: 0.01,
             position_sigma_m: 1.0,
+            attitude_sigma_deg: 1.0,
         }
     }
 }
@@ -55,6 +66,12 @@ impl PadAlignment {
         let positive = |v: f64| v.is_finite() && v > 0.0;
         if !(self.duration_s.is_finite() && self.duration_s >= 0.0) {
             return Err(format!("pad.duration_s = {} must be ≥ 0", self.duration_s));
+        }
+        if !(self.attitude_sigma_deg.is_finite() && self.attitude_sigma_deg >= 0.0) {
+            return Err(format!(
+                "pad.attitude_sigma_deg = {} must be ≥ 0",
+                self.attitude_sigma_deg
+            ));
         }
         if self.duration_s > 0.0
             && !(positive(self.rate_hz)
@@ -80,6 +97,27 @@ pub struct ZeroVelocity {
 impl MeasurementModel<NX, 3> for ZeroVelocity {
     fn measure<S: Scalar>(&self, x: &SVector<S, NX>) -> SVector<S, 3> {
         Vector3::new(x[0], x[1], x[2])
+    }
+
+    fn noise(&self) -> SMatrix<f64, 3, 3> {
+        Matrix3::identity() * self.sigma.powi(2)
+    }
+}
+
+/// The rail attitude pseudo-measurement: `h(x) = log(q_rail* ⊗ q(x))`, the rotation (body
+/// axes) from the surveyed rail attitude to the estimate, measured as `z = 0`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RailAttitude {
+    /// The surveyed body→NED quaternion of the vehicle on the rail.
+    pub q_rail: Vector4<f64>,
+    /// 1σ per axis (rad).
+    pub sigma: f64,
+}
+
+impl MeasurementModel<NX, 3> for RailAttitude {
+    fn measure<S: Scalar>(&self, x: &SVector<S, NX>) -> SVector<S, 3> {
+        let rail = quat_conj(&self.q_rail.map(S::from_f64));
+        quat_log(&quat_mul(&rail, &quaternion(x)))
     }
 
     fn noise(&self) -> SMatrix<f64, 3, 3> {
@@ -126,24 +164,30 @@ pub fn pad_truth(first: &TruthSample, duration_s: f64, rate_hz: f64) -> Vec<Trut
 /// What the alignment did.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct PadReport {
-    /// Pseudo-measurement updates fused (each is one zero-velocity and one position).
+    /// Pseudo-measurement epochs fused (each one zero-velocity, one position and, if
+    /// configured, one rail-attitude update).
     pub updates: usize,
     /// Of them, rejected by the gate.
     pub rejected: usize,
 }
 
-/// Runs `filter` through the IMU samples before `t_ignition`, fusing zero velocity and the
-/// pad position `(lat, lon, h)` at the configured rate. Leaves the filter at `t_ignition`.
+/// Runs `filter` through the IMU samples before `t_ignition`, fusing zero velocity, the
+/// pad position `site = (lat, lon, h)` and (if configured) the rail attitude `q_rail` at
+/// the configured rate. Leaves the filter at `t_ignition`.
 pub fn align<F: Filter<NX, NE, NU>>(
     filter: &mut F,
     imu: &[ImuSample],
     pad: &PadAlignment,
-    site: &Vector3<f64>,
+    (site, q_rail): (&Vector3<f64>, &Vector4<f64>),
     t_ignition: f64,
 ) -> Result<PadReport, FilterError> {
     let zupt = ZeroVelocity {
         sigma: pad.zero_velocity_sigma,
     };
+    let rail = (pad.attitude_sigma_deg > 0.0).then(|| RailAttitude {
+        q_rail: *q_rail,
+        sigma: pad.attitude_sigma_deg.to_radians(),
+    });
     let fix = known_position(site[0], site[2], pad.position_sigma_m);
     let every = (1.0 / pad.rate_hz).max(0.0);
     let mut next = filter.time() + every;
@@ -163,6 +207,10 @@ pub fn align<F: Filter<NX, NE, NU>>(
             let p = filter.update(&fix, site)?;
             report.updates += 1;
             report.rejected += usize::from(!v.accepted) + usize::from(!p.accepted);
+            if let Some(rail) = &rail {
+                let a = filter.update(rail, &Vector3::zeros())?;
+                report.rejected += usize::from(!a.accepted);
+            }
         }
     }
     Ok(report)

@@ -11,7 +11,7 @@ use crate::io::{write_estimates, write_innovations, write_text, IoError};
 use crate::metrics::{state_error, RunMetrics, StateError};
 use crate::plots::{stacked_plot, Panel, PlotError, Series};
 use crate::rocket::TruthSample;
-use crate::scenario::{Estimate, FilterRun, NamedRun, Rd08Case};
+use crate::scenario::{Estimate, FilterRun, NamedRun, Rd08Case, UNAIDED_LABEL};
 
 /// A report that could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -205,9 +205,6 @@ pub fn format_table(runs: &[(String, RunMetrics)]) -> String {
     out
 }
 
-/// Which tangent block a figure draws ±3σ for, and how a σ converts to the plot's unit.
-type SigmaScale<'a> = Option<(usize, &'a dyn Fn(&Estimate, usize) -> f64)>;
-
 /// One filter run prepared for plotting.
 pub struct PlotRun<'a> {
     /// Legend label.
@@ -387,56 +384,103 @@ pub fn write_figures(
         }
     }
     let errors: Vec<Vec<StateError>> = runs.iter().map(|r| r.errors()).collect();
+    // An error figure of the runs `which`, with the ±3σ envelope of the first of them
+    // (`every_envelope = false`) or of each, in its own colour.
     let error_figure =
-        |names: [&str; 3], pick: &dyn Fn(&StateError) -> [f64; 3], sigma: SigmaScale| {
+        |which: &[usize],
+         every_envelope: bool,
+         names: [&str; 3],
+         pick: &dyn Fn(&StateError) -> [f64; 3],
+         (at, scale): (usize, &dyn Fn(&Estimate, usize) -> f64)| {
             (0..3)
                 .map(|k| {
-                    let mut series: Vec<Series> = runs
-                        .iter()
-                        .zip(&errors)
-                        .enumerate()
-                        .map(|(j, (r, errs))| {
-                            Series::solid(r.label, line(errs.iter().map(|e| (e.t, pick(e)[k]))), j)
-                        })
-                        .collect();
-                    if let (Some((at, scale)), Some(main)) = (sigma, runs.first()) {
-                        series.extend(envelope(main, at + k, |e| scale(e, k), 7));
+                    let mut series = Vec::new();
+                    for (n, &j) in which.iter().enumerate() {
+                        let err = line(errors[j].iter().map(|e| (e.t, pick(e)[k])));
+                        series.push(Series::solid(runs[j].label, err, j));
+                        if every_envelope || n == 0 {
+                            let color = if every_envelope { j } else { 7 };
+                            series.extend(envelope(&runs[j], at + k, |e| scale(e, k), color));
+                        }
                     }
                     panel(names[k], series)
                 })
                 .collect::<Vec<_>>()
         };
-    save(
-        "fig08_velocity_error.png",
-        "Fig. 8 — velocity error (estimate − truth)",
-        error_figure(
-            ["v_N (m/s)", "v_E (m/s)", "v_D (m/s)"],
-            &|e| e.velocity.into(),
-            Some((0, &|_, _| 1.0)),
-        ),
-    )?;
     let metres = |e: &Estimate, k: usize| {
         let (rn, rm) = radii(e.x[3]);
         [rm + e.x[5], (rn + e.x[5]) * e.x[3].cos(), 1.0][k]
     };
-    save(
-        "fig09_position_error.png",
-        "Fig. 9 — position error (estimate − truth)",
-        error_figure(
-            ["north (m)", "east (m)", "down (m)"],
-            &|e| e.position.into(),
-            Some((3, &metres)),
+    let deg = |_: &Estimate, _: usize| 180.0 / std::f64::consts::PI;
+    let one = |_: &Estimate, _: usize| 1.0;
+    type Scale<'a> = &'a dyn Fn(&Estimate, usize) -> f64;
+    let velocity: ([&str; 3], usize, Scale) = (["v_N (m/s)", "v_E (m/s)", "v_D (m/s)"], 0, &one);
+    let position: ([&str; 3], usize, Scale) = (["north (m)", "east (m)", "down (m)"], 3, &metres);
+    let attitude: ([&str; 3], usize, Scale) = (["x (deg)", "y (deg)", "z (deg)"], 6, &deg);
+    let pick_velocity = |e: &StateError| -> [f64; 3] { e.velocity.into() };
+    let pick_position = |e: &StateError| -> [f64; 3] { e.position.into() };
+    let pick_attitude = |e: &StateError| -> [f64; 3] { e.attitude_deg.into() };
+    let all: Vec<usize> = (0..runs.len()).collect();
+    for (name, title, (names, at, scale), pick) in [
+        (
+            "fig08_velocity_error.png",
+            "Fig. 8 — velocity error (estimate − truth)",
+            velocity,
+            &pick_velocity as &dyn Fn(&StateError) -> [f64; 3],
         ),
-    )?;
-    save(
-        "fig10_attitude_error.png",
-        "Attitude error (rotation truth → estimate, body axes)",
-        error_figure(
-            ["x (deg)", "y (deg)", "z (deg)"],
-            &|e| e.attitude_deg.into(),
-            Some((6, &|_, _| 180.0 / std::f64::consts::PI)),
+        (
+            "fig09_position_error.png",
+            "Fig. 9 — position error (estimate − truth)",
+            position,
+            &pick_position,
         ),
-    )?;
+        (
+            "fig10_attitude_error.png",
+            "Attitude error (rotation truth → estimate, body axes)",
+            attitude,
+            &pick_attitude,
+        ),
+    ] {
+        save(
+            name,
+            title,
+            error_figure(&all, false, names, pick, (at, scale)),
+        )?;
+    }
+    // The engines side by side: every aided run (filters and smoothers) with its own ±3σ.
+    let aided: Vec<usize> = all
+        .iter()
+        .copied()
+        .filter(|&j| runs[j].label != UNAIDED_LABEL)
+        .collect();
+    if aided.len() > 1 {
+        for (name, title, (names, at, scale), pick) in [
+            (
+                "fig11_engines_velocity.png",
+                "Engines — velocity error and ±3σ",
+                velocity,
+                &pick_velocity as &dyn Fn(&StateError) -> [f64; 3],
+            ),
+            (
+                "fig12_engines_position.png",
+                "Engines — position error and ±3σ",
+                position,
+                &pick_position,
+            ),
+            (
+                "fig13_engines_attitude.png",
+                "Engines — attitude error and ±3σ",
+                attitude,
+                &pick_attitude,
+            ),
+        ] {
+            save(
+                name,
+                title,
+                error_figure(&aided, true, names, pick, (at, scale)),
+            )?;
+        }
+    }
     let q_err = |r: &PlotRun| -> Vec<[f64; 5]> {
         r.estimates
             .iter()

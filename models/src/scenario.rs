@@ -509,7 +509,14 @@ impl Scenario {
             };
             let mut filter = self.build_filter_at(x0_hat, start.t)?;
             let site = case.truth[0].fixed_rows::<3>(crate::ins::POS).into_owned();
-            let report = align(&mut filter, &case.log.imu, &self.pad, &site, first.t)?;
+            let rail = crate::ins::quaternion(&case.truth[0]);
+            let report = align(
+                &mut filter,
+                &case.log.imu,
+                &self.pad,
+                (&site, &rail),
+                first.t,
+            )?;
             (filter, report)
         } else {
             (self.build_filter_at(x0_hat, first.t)?, PadReport::default())
@@ -563,7 +570,7 @@ impl Scenario {
             .map(|&e| (format!("{} + GPS", e.name().to_uppercase()), e, true))
             .collect();
         if let Some(&first) = engines.first() {
-            plan.push(("INS only".to_string(), first, false));
+            plan.push((UNAIDED_LABEL.to_string(), first, false));
         }
         let span = |s: Option<&TruthSample>| s.map_or(f64::NAN, |s| s.t);
         let (t0, t1) = (
@@ -602,6 +609,9 @@ impl Scenario {
         Ok(out)
     }
 }
+
+/// The label of the unaided run of a comparison.
+pub const UNAIDED_LABEL: &str = "INS only";
 
 /// One labelled run of a comparison.
 #[derive(Debug, Clone)]

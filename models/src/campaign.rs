@@ -1,0 +1,322 @@
+//! The engines compared over a seeded Monte Carlo campaign on the RD-08 case.
+//!
+//! One flight (the truth does not change), `N` sensor realisations and initial-estimate
+//! draws (run `i` uses seed `base_seed + i` for both), every engine and smoother of
+//! [`Scenario::compare`] on each. A run keeps only what the reducers need — its
+//! [`RunMetrics`], its NEES series and its accepted NIS values — so a campaign of hundreds
+//! of runs fits in memory.
+//!
+//! Reductions per row (engine, smoother, unaided INS):
+//! - RMS errors over runs and time: `sqrt(mean over runs of RMS²)` (every run has the same
+//!   time grid, so this is the RMS over all samples);
+//! - ANEES: [`fusekit::montecarlo::Anees`] of the 15-dof NEES, its time average and the
+//!   fraction of steps inside the per-step two-sided 95 % χ² bounds for `N` runs;
+//! - ANIS: [`fusekit::montecarlo::PooledAnis`] of every accepted 3-dof NIS;
+//! - bias convergence: the median over runs of each component's settling time (runs that
+//!   never settle count as later than any that do);
+//! - cost: the median over runs of the time per IMU step and per GPS update.
+
+use fusekit::montecarlo::{
+    Anees, MonteCarlo, Observer, PooledAnis, ReduceError, RunIndex, DEFAULT_CONFIDENCE,
+};
+use serde::Serialize;
+
+use crate::ins::{NE, NZ};
+use crate::metrics::{nees_series, RunMetrics};
+use crate::rocket::Trajectory;
+use crate::scenario::{CaseError, EngineKind, Scenario};
+
+/// What one run of the campaign keeps of one row.
+#[derive(Debug, Clone)]
+pub struct RowSample {
+    /// The row's label ("EKF + GPS", "EKF + GPS + RTS", "INS only", …).
+    pub label: String,
+    /// Its scores.
+    pub metrics: RunMetrics,
+    /// NEES (15 dof) at every estimate (NaN where P was singular).
+    pub nees: Vec<f64>,
+    /// NIS (3 dof) of every accepted GPS update.
+    pub nis: Vec<f64>,
+}
+
+/// One row of the campaign table.
+#[derive(Debug, Clone, Serialize)]
+pub struct CampaignRow {
+    /// The row's label.
+    pub label: String,
+    /// Successful runs reduced.
+    pub runs: usize,
+    /// RMS of the velocity error norm over runs and time (m/s).
+    pub velocity_rms: f64,
+    /// RMS of the position error norm (m).
+    pub position_rms: f64,
+    /// RMS of the attitude error angle (deg).
+    pub attitude_rms_deg: f64,
+    /// Per bias component (gx … az): the median settling time over runs (s); `None` when
+    /// at least half of the runs never settle.
+    pub bias_settled_median_s: [Option<f64>; 6],
+    /// Time-averaged ANEES.
+    pub anees: f64,
+    /// Its two-sided 95 % bounds for the number of runs (per step).
+    pub anees_bounds: (f64, f64),
+    /// Fraction of the steps whose ANEES lies inside its bounds.
+    pub anees_inside: f64,
+    /// Pooled ANIS over accepted updates (`None` for the unaided INS).
+    pub anis: Option<f64>,
+    /// Its bounds.
+    pub anis_bounds: Option<(f64, f64)>,
+    /// GPS fixes gated, over all runs.
+    pub rejected: usize,
+    /// Median time per IMU step (s).
+    pub time_per_step_s: f64,
+    /// Median time per GPS update (s).
+    pub time_per_update_s: f64,
+}
+
+/// A reduced campaign.
+#[derive(Debug, Clone, Serialize)]
+pub struct CampaignReport {
+    /// Runs asked for.
+    pub runs: usize,
+    /// Runs that failed (their errors are in [`CampaignReport::failures`]).
+    pub failed: usize,
+    /// `(seed, error)` of each failed run.
+    pub failures: Vec<(u64, String)>,
+    /// Threads the campaign ran on.
+    pub threads: usize,
+    /// Wall time of the whole campaign (s).
+    pub wall_time_s: f64,
+    /// One row per engine, smoother and the unaided INS, in [`Scenario::compare`]'s order.
+    pub rows: Vec<CampaignRow>,
+}
+
+/// Why a campaign could not be reduced.
+#[derive(Debug, thiserror::Error)]
+pub enum CampaignError {
+    /// Every run failed; the first error is given.
+    #[error("all {runs} runs failed; the first (seed {seed}): {error}")]
+    AllFailed {
+        /// Runs asked for.
+        runs: usize,
+        /// The first failed run's seed.
+        seed: u64,
+        /// Its error.
+        error: String,
+    },
+    /// A reducer refused its input.
+    #[error("reducing row `{label}`: {source}")]
+    Reduce {
+        /// The row.
+        label: String,
+        /// Why.
+        source: ReduceError,
+    },
+}
+
+/// Runs the campaign: `mc.runs` realisations of `scenario` on `flight`, each compared
+/// over `engines` (with the smoothers if [`Scenario::smoother`] is on), seeds from
+/// `mc.base_seed`. The campaign's outcome depends only on its configuration, not on the
+/// number of threads (timings aside).
+pub fn run_campaign<O: Observer + ?Sized>(
+    scenario: &Scenario,
+    flight: &Trajectory,
+    engines: &[EngineKind],
+    mc: &MonteCarlo,
+    observer: &O,
+) -> Result<CampaignReport, CampaignError> {
+    let campaign = mc.run_observed(observer, |run: RunIndex| -> Result<_, CaseError> {
+        let s = Scenario {
+            seed: run.seed,
+            ..scenario.clone()
+        };
+        let case = s.sense(flight.clone())?;
+        let rows = s.compare(&case, engines, &mut ())?;
+        Ok(rows
+            .into_iter()
+            .map(|r| RowSample {
+                nees: nees_series(&r.run, &case.truth),
+                nis: accepted_nis(&r.run.innovations),
+                label: r.label,
+                metrics: r.metrics,
+            })
+            .collect::<Vec<_>>())
+    });
+    let failures: Vec<(u64, String)> = campaign
+        .failures()
+        .map(|(run, e)| (run.seed, e.to_string()))
+        .collect();
+    let samples: Vec<&Vec<RowSample>> = campaign.successes().map(|(_, r)| r).collect();
+    let Some(first) = samples.first() else {
+        let (seed, error) = failures.first().cloned().unwrap_or_default();
+        return Err(CampaignError::AllFailed {
+            runs: mc.runs,
+            seed,
+            error,
+        });
+    };
+    let rows = (0..first.len())
+        .map(|j| reduce_row(&samples.iter().map(|r| &r[j]).collect::<Vec<_>>()))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(CampaignReport {
+        runs: mc.runs,
+        failed: failures.len(),
+        failures,
+        threads: campaign.threads,
+        wall_time_s: campaign.wall_time.as_secs_f64(),
+        rows,
+    })
+}
+
+fn accepted_nis(innovations: &[fusekit::Innovation<NZ>]) -> Vec<f64> {
+    innovations
+        .iter()
+        .filter(|i| i.accepted)
+        .map(|i| i.nis)
+        .collect()
+}
+
+/// Reduces one row over the runs (all samples of the same label).
+pub fn reduce_row(samples: &[&RowSample]) -> Result<CampaignRow, CampaignError> {
+    let label = samples
+        .first()
+        .map_or_else(String::new, |s| s.label.clone());
+    let wrap = |source| CampaignError::Reduce {
+        label: label.clone(),
+        source,
+    };
+    let rms = |pick: &dyn Fn(&RunMetrics) -> f64| {
+        let ms = samples
+            .iter()
+            .map(|s| pick(&s.metrics).powi(2))
+            .sum::<f64>();
+        (ms / samples.len().max(1) as f64).sqrt()
+    };
+    let nees: Vec<&[f64]> = samples.iter().map(|s| s.nees.as_slice()).collect();
+    let anees = Anees::new(&nees, NE, DEFAULT_CONFIDENCE).map_err(wrap)?;
+    let nis: Vec<&[f64]> = samples.iter().map(|s| s.nis.as_slice()).collect();
+    let anis = match PooledAnis::new(&nis, NZ, DEFAULT_CONFIDENCE) {
+        Ok(a) => Some(a),
+        Err(ReduceError::NoFiniteSamples { .. }) => None, // the unaided INS fuses nothing
+        Err(e) => return Err(wrap(e)),
+    };
+    let bias_settled_median_s = std::array::from_fn(|k| {
+        // Never settling sorts last.
+        let mut times: Vec<f64> = samples
+            .iter()
+            .map(|s| s.metrics.bias_convergence_s[k].unwrap_or(f64::INFINITY))
+            .collect();
+        let m = median(&mut times);
+        m.is_finite().then_some(m)
+    });
+    Ok(CampaignRow {
+        runs: samples.len(),
+        velocity_rms: rms(&|m| m.velocity.rms_norm()),
+        position_rms: rms(&|m| m.position.rms_norm()),
+        attitude_rms_deg: rms(&|m| m.attitude_deg.rms_norm()),
+        bias_settled_median_s,
+        anees: anees.time_average,
+        anees_bounds: anees.nominal_bounds,
+        anees_inside: anees.fraction_inside,
+        anis: anis.as_ref().map(|a| a.mean),
+        anis_bounds: anis.as_ref().map(|a| a.bounds),
+        rejected: samples.iter().map(|s| s.metrics.rejected).sum(),
+        time_per_step_s: median(
+            &mut samples
+                .iter()
+                .map(|s| s.metrics.time_per_step_s)
+                .collect::<Vec<_>>(),
+        ),
+        time_per_update_s: median(
+            &mut samples
+                .iter()
+                .map(|s| s.metrics.time_per_update_s)
+                .collect::<Vec<_>>(),
+        ),
+        label,
+    })
+}
+
+/// The median (NaN for no values; NaNs sort last).
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    match values.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => values[n / 2],
+        n => 0.5 * (values[n / 2 - 1] + values[n / 2]),
+    }
+}
+
+/// The campaign as a Markdown table: one row per engine / smoother.
+pub fn campaign_table(report: &CampaignReport) -> String {
+    let header = [
+        "run",
+        "pos RMS (m)",
+        "vel RMS (m/s)",
+        "att RMS (°)",
+        "bias settled g x/y/z (s)",
+        "bias settled a x/y/z (s)",
+        "ANEES [95% bounds] (in)",
+        "ANIS [95% bounds]",
+        "gated",
+        "µs / IMU step",
+        "µs / GPS update",
+    ];
+    let settled = |c: &[Option<f64>]| {
+        c.iter()
+            .map(|t| t.map_or("—".to_string(), |t| format!("{t:.0}")))
+            .collect::<Vec<_>>()
+            .join("/")
+    };
+    let rows: Vec<Vec<String>> = report
+        .rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.label.clone(),
+                format!("{:.2}", r.position_rms),
+                format!("{:.3}", r.velocity_rms),
+                format!("{:.2}", r.attitude_rms_deg),
+                settled(&r.bias_settled_median_s[..3]),
+                settled(&r.bias_settled_median_s[3..]),
+                format!(
+                    "{:.2} [{:.2}, {:.2}] ({:.0}%)",
+                    r.anees,
+                    r.anees_bounds.0,
+                    r.anees_bounds.1,
+                    100.0 * r.anees_inside
+                ),
+                match (r.anis, r.anis_bounds) {
+                    (Some(a), Some((lo, hi))) => format!("{a:.2} [{lo:.2}, {hi:.2}]"),
+                    _ => "—".into(),
+                },
+                r.rejected.to_string(),
+                format!("{:.1}", r.time_per_step_s * 1e6),
+                format!("{:.1}", r.time_per_update_s * 1e6),
+            ]
+        })
+        .collect();
+    let widths: Vec<usize> = (0..header.len())
+        .map(|c| {
+            rows.iter()
+                .map(|r| r[c].chars().count())
+                .chain([header[c].chars().count()])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let line = |cells: &[&str]| {
+        let padded: Vec<String> = cells
+            .iter()
+            .zip(&widths)
+            .map(|(c, &w)| format!("{c}{}", " ".repeat(w - c.chars().count())))
+            .collect();
+        format!("| {} |\n", padded.join(" | "))
+    };
+    let mut out = line(&header);
+    let rules: Vec<String> = widths.iter().map(|&w| "-".repeat(w)).collect();
+    out += &line(&rules.iter().map(String::as_str).collect::<Vec<_>>());
+    for r in &rows {
+        out += &line(&r.iter().map(String::as_str).collect::<Vec<_>>());
+    }
+    out
+}
