@@ -88,9 +88,10 @@ struct Args {
     /// The UKF's sigma-point rule.
     #[arg(long, value_enum, default_value = "merwe")]
     sigma_points: SigmaArg,
-    /// Initial estimate; default: `paper` for one run, `drawn` for a campaign.
-    #[arg(long, value_enum)]
-    init: Option<InitArg>,
+    /// Initial estimate. `drawn` is what a consistency (ANEES) study assumes, but Table 3's
+    /// P₀ is harsh (σ_λ = 0.04 rad is 255 km): use it with `--pad`.
+    #[arg(long, value_enum, default_value = "paper")]
+    init: InitArg,
     /// Monte Carlo runs (seeds seed, seed + 1, …); 1 is the single comparison only.
     #[arg(long, default_value_t = 1)]
     runs: usize,
@@ -140,12 +141,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         QArg::Consistent => QVariant::Consistent,
         QArg::Literal => QVariant::Literal,
     };
-    let init = args.init.unwrap_or(if args.runs > 1 {
-        InitArg::Drawn
-    } else {
-        InitArg::Paper
-    });
-    scenario.initial_error = match init {
+    scenario.initial_error = match args.init {
         InitArg::Paper => InitialError::Paper,
         InitArg::Drawn => InitialError::DrawnFromP0,
         InitArg::Truth => InitialError::Truth,

@@ -246,6 +246,16 @@ fn median(values: &mut [f64]) -> f64 {
     }
 }
 
+/// Microseconds with one decimal; "—" for no time (a smoother's row: it neither steps nor
+/// updates).
+fn micros(seconds: f64) -> String {
+    if seconds > 0.0 {
+        format!("{:.1}", seconds * 1e6)
+    } else {
+        "—".into()
+    }
+}
+
 /// The campaign as a Markdown table: one row per engine / smoother.
 pub fn campaign_table(report: &CampaignReport) -> String {
     let header = [
@@ -290,8 +300,8 @@ pub fn campaign_table(report: &CampaignReport) -> String {
                     _ => "—".into(),
                 },
                 r.rejected.to_string(),
-                format!("{:.1}", r.time_per_step_s * 1e6),
-                format!("{:.1}", r.time_per_update_s * 1e6),
+                micros(r.time_per_step_s),
+                micros(r.time_per_update_s),
             ]
         })
         .collect();

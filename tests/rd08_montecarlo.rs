@@ -1,0 +1,150 @@
+//! The engines over a seeded Monte Carlo campaign on RD-08 (20 runs of the 52 s flight),
+//! every engine with its smoother. Two starts, their ANEES recorded rather than hidden
+//! (`cargo test --test rd08_montecarlo -- --nocapture` prints the tables):
+//! - the paper's cold start at ignition (navigation states from the truth, biases zero):
+//!   every engine is overconfident — ANEES ≈ 130–160 against the 15 it should be (100
+//!   runs), while each 3-state block alone is within ≈ 1–2× of its 3; the full-state
+//!   excess sits in the attitude/bias cross-correlations, learnt while the attitude error
+//!   is several degrees, far outside the linearisation's small-angle regime;
+//! - a 30 s pad alignment (zero velocity, known position and rail attitude) from an
+//!   initial estimate drawn from P₀: the flight starts calibrated, errors drop by an order
+//!   of magnitude and the ANEES falls to ≈ 25–27 (1.7× nominal) for every engine — and
+//!   for the unaided INS after the same alignment, so the remaining excess is in the
+//!   aligned prior or the IMU propagation, not in the GPS update. Not yet explained.
+//!
+//! What the tests assert (each can fail): no run fails; smoothing never increases an RMS;
+//! alignment lowers every engine's ANEES and at least halves its errors; the ANIS stays
+//! within 10 % of 3 either way; and the cold start's ANEES is still above its bounds (if
+//! it ever falls inside, the explanation above is stale).
+
+use std::sync::OnceLock;
+
+use fusekit::montecarlo::MonteCarlo;
+use fusekit_models::campaign::{campaign_table, run_campaign, CampaignReport, CampaignRow};
+use fusekit_models::ins::NE;
+use fusekit_models::rocket::{Rocket, Trajectory};
+use fusekit_models::scenario::{EngineKind, InitialError, Scenario};
+
+const RUNS: usize = 20;
+
+fn base() -> Scenario {
+    Scenario {
+        smoother: true,
+        ..Scenario::default()
+    }
+}
+
+fn flight() -> &'static Trajectory {
+    static FLIGHT: OnceLock<Trajectory> = OnceLock::new();
+    FLIGHT.get_or_init(|| base().fly(&Rocket::rd08().unwrap()).unwrap())
+}
+
+fn campaign(scenario: &Scenario) -> CampaignReport {
+    let mc = MonteCarlo::new(RUNS).with_seed(1);
+    let report = run_campaign(scenario, flight(), &EngineKind::ALL, &mc, &()).unwrap();
+    println!("{}", campaign_table(&report));
+    assert_eq!(report.failed, 0, "failed runs: {:?}", report.failures);
+    assert_eq!(
+        report.rows.len(),
+        7,
+        "3 filters, 3 smoothers, the unaided INS"
+    );
+    report
+}
+
+fn cold() -> &'static CampaignReport {
+    static REPORT: OnceLock<CampaignReport> = OnceLock::new();
+    REPORT.get_or_init(|| campaign(&base()))
+}
+
+fn aligned() -> &'static CampaignReport {
+    static REPORT: OnceLock<CampaignReport> = OnceLock::new();
+    REPORT.get_or_init(|| {
+        let mut s = base();
+        s.pad.duration_s = 30.0;
+        s.initial_error = InitialError::DrawnFromP0;
+        campaign(&s)
+    })
+}
+
+fn row<'a>(report: &'a CampaignReport, label: &str) -> &'a CampaignRow {
+    report
+        .rows
+        .iter()
+        .find(|r| r.label == label)
+        .unwrap_or_else(|| panic!("no row {label}"))
+}
+
+/// (filter, smoother) row labels per engine.
+fn pairs() -> [(&'static str, &'static str); 3] {
+    [
+        ("EKF + GPS", "EKF + GPS + RTS"),
+        ("ESKF + GPS", "ESKF + GPS + RTS"),
+        ("UKF + GPS", "UKF + GPS + URTS"),
+    ]
+}
+
+#[test]
+fn smoothed_rms_is_at_most_the_filtered_rms() {
+    for report in [cold(), aligned()] {
+        for (f, s) in pairs() {
+            let (f, s) = (row(report, f), row(report, s));
+            for (what, fv, sv) in [
+                ("position", f.position_rms, s.position_rms),
+                ("velocity", f.velocity_rms, s.velocity_rms),
+                ("attitude", f.attitude_rms_deg, s.attitude_rms_deg),
+            ] {
+                assert!(
+                    sv <= fv,
+                    "{}: {what} RMS smoothed {sv} > filtered {fv}",
+                    s.label
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn alignment_lowers_the_anees_and_the_errors() {
+    for (f, _) in pairs() {
+        let (c, a) = (row(cold(), f), row(aligned(), f));
+        println!(
+            "{f}: ANEES cold start {:.1}, after pad alignment {:.1} (bounds for {RUNS} runs [{:.1}, {:.1}]); ANIS {:.3} / {:.3} [{:.3}, {:.3}]",
+            c.anees,
+            a.anees,
+            a.anees_bounds.0,
+            a.anees_bounds.1,
+            c.anis.unwrap(),
+            a.anis.unwrap(),
+            a.anis_bounds.unwrap().0,
+            a.anis_bounds.unwrap().1,
+        );
+        assert!(
+            a.anees < c.anees,
+            "{f}: aligned ANEES {} ≥ cold {}",
+            a.anees,
+            c.anees
+        );
+        assert!(
+            a.anees > NE as f64 * 0.5,
+            "{f}: ANEES {} implausibly low",
+            a.anees
+        );
+        assert!(
+            c.anees > a.anees_bounds.1,
+            "{f}: the cold start's ANEES {} is now consistent: update the docs",
+            c.anees
+        );
+        // The innovations stay consistent either way: NIS is what the filter sees.
+        for r in [c, a] {
+            let anis = r.anis.unwrap();
+            assert!((anis / 3.0 - 1.0).abs() < 0.1, "{f}: ANIS {anis}");
+        }
+        // Alignment is worth it: errors at least halved.
+        assert!(a.position_rms < 0.5 * c.position_rms, "{f}: position");
+        assert!(
+            a.attitude_rms_deg < 0.5 * c.attitude_rms_deg,
+            "{f}: attitude"
+        );
+    }
+}
