@@ -532,17 +532,7 @@ impl Scenario {
         )?;
         run.pad = pad;
         if self.smoother {
-            let started = std::time::Instant::now();
-            let smoothed = filter.smooth()?;
-            run.smooth_time_s = started.elapsed().as_secs_f64();
-            let on_grid = on_grid(&smoothed, &run.estimates);
-            if on_grid.len() != run.estimates.len() {
-                return Err(CaseError::Misaligned {
-                    estimates: on_grid.len(),
-                    truth: run.estimates.len(),
-                });
-            }
-            run.smoothed = Some(on_grid);
+            smooth_run(&filter, &mut run)?;
         }
         if run.estimates.len() != case.truth.len() {
             return Err(CaseError::Misaligned {
@@ -833,6 +823,24 @@ pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
     run.update_time_s = updating.as_secs_f64();
     run.wall_time_s = run.predict_time_s + run.update_time_s;
     Ok(run)
+}
+
+/// Smooths the run `filter` recorded (it must have been built with
+/// [`Scenario::smoother`] on, or told [`Smoother::record_history`]) and stores the
+/// smoothed estimates, on the run's estimate grid, in [`FilterRun::smoothed`].
+pub fn smooth_run(filter: &InsFilter, run: &mut FilterRun) -> Result<(), CaseError> {
+    let started = std::time::Instant::now();
+    let smoothed = filter.smooth()?;
+    run.smooth_time_s = started.elapsed().as_secs_f64();
+    let on_grid = on_grid(&smoothed, &run.estimates);
+    if on_grid.len() != run.estimates.len() {
+        return Err(CaseError::Misaligned {
+            estimates: on_grid.len(),
+            truth: run.estimates.len(),
+        });
+    }
+    run.smoothed = Some(on_grid);
+    Ok(())
 }
 
 /// The smoothed estimates at the times of `grid` (the smoother also reports the starts of

@@ -20,7 +20,9 @@ use fusekit_models::ins::NX;
 use fusekit_models::io::{self, ReadOptions};
 use fusekit_models::report::{comparison_table, write_comparison, write_run};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{run_filter_observed, EngineKind, Rd08Case, RunObserver, Scenario};
+use fusekit_models::scenario::{
+    run_filter_observed, smooth_run, EngineKind, Rd08Case, RunObserver, Scenario,
+};
 use fusekit_models::sensors::simulate_sensors;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::SVector;
@@ -63,13 +65,17 @@ enum Command {
         common: Common,
     },
     /// Run one engine on IMU + GPS logs: writes estimates_<engine>.csv (time, 16 states,
-    /// 1σ of the 15 tangent states) and innovations_<engine>.csv (ν, NIS, accepted).
+    /// 1σ of the 15 tangent states) and innovations_<engine>.csv (ν, NIS, accepted); with
+    /// --smooth also estimates_<engine>_smoothed.csv.
     Run {
         #[command(flatten)]
         logs: Logs,
-        /// Engine (overrides the config's `engine`): ekf or eskf.
+        /// Engine (overrides the config's `engine`): ekf, eskf or ukf.
         #[arg(long)]
         engine: Option<EngineKind>,
+        /// Also run the fixed-interval smoother (RTS; unscented RTS for the UKF).
+        #[arg(long)]
+        smooth: bool,
         /// A truth file whose sample at the first IMU time gives the initial state (the
         /// config's `initial_error` then applies). Without it the filter starts at rest on
         /// the RD-08 launch rail (site and rail attitude of the vehicle data).
@@ -91,9 +97,12 @@ enum Command {
         /// The truth trajectory (CSV).
         #[arg(long)]
         truth: PathBuf,
-        /// Engines to compare, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "ekf,eskf")]
+        /// Engines to compare, comma-separated: ekf, eskf, ukf.
+        #[arg(long, value_delimiter = ',', default_value = "ekf,eskf,ukf")]
         engines: Vec<EngineKind>,
+        /// Add each engine's smoothed pass to the comparison.
+        #[arg(long)]
+        smooth: bool,
         /// Largest gap allowed between truth samples (s).
         #[arg(long, default_value_t = ReadOptions::TRUTH.max_gap_s)]
         max_truth_gap: f64,
@@ -249,18 +258,27 @@ fn main() {
         Command::Run {
             logs,
             engine,
+            smooth,
             initial,
             no_gps,
             common,
-        } => run(&logs, engine, initial.as_deref(), no_gps, &common),
+        } => run(&logs, (engine, smooth), initial.as_deref(), no_gps, &common),
         Command::Compare {
             logs,
             truth,
             engines,
+            smooth,
             max_truth_gap,
             no_plots,
             common,
-        } => compare(&logs, &truth, &engines, max_truth_gap, no_plots, &common),
+        } => compare(
+            &logs,
+            &truth,
+            (&engines, smooth),
+            max_truth_gap,
+            no_plots,
+            &common,
+        ),
     };
     match result {
         Ok(files) => {
@@ -354,7 +372,7 @@ fn initial_state(initial: Option<&Path>, t0: f64) -> Result<SVector<f64, NX>> {
 
 fn run(
     logs: &Logs,
-    engine: Option<EngineKind>,
+    (engine, smooth): (Option<EngineKind>, bool),
     initial: Option<&Path>,
     no_gps: bool,
     common: &Common,
@@ -363,6 +381,7 @@ fn run(
     if let Some(e) = engine {
         scenario.engine = e;
     }
+    scenario.smoother |= smooth;
     let (imu, gps) = logs.read()?;
     let (t0, t1) = (imu[0].t, imu[imu.len() - 1].t);
     let x0 = initial_state(initial, t0)?;
@@ -371,7 +390,7 @@ fn run(
     let name = scenario.engine.name();
     progress.started(name, t0, t1);
     let gps_used = (!no_gps).then_some(&gps[..]);
-    let run = run_filter_observed(
+    let mut run = run_filter_observed(
         &mut filter,
         &imu,
         gps_used,
@@ -394,6 +413,17 @@ fn run(
         run.wall_time_s
     );
     let mut files = write_run(common.out_dir()?, name, &run)?;
+    if scenario.smoother {
+        smooth_run(&filter, &mut run)?;
+        if let Some(smoothed) = run.smoothed_run() {
+            println!("smoothed in {:.2} s", run.smooth_time_s);
+            files.extend(write_run(
+                common.out_dir()?,
+                &format!("{name}_smoothed"),
+                &smoothed,
+            )?);
+        }
+    }
     files.push(common.write_scenario(&scenario)?);
     Ok(files)
 }
@@ -401,7 +431,7 @@ fn run(
 fn compare(
     logs: &Logs,
     truth: &Path,
-    engines: &[EngineKind],
+    (engines, smooth): (&[EngineKind], bool),
     max_truth_gap: f64,
     no_plots: bool,
     common: &Common,
@@ -409,7 +439,8 @@ fn compare(
     if engines.is_empty() {
         return Err("--engines: give at least one engine".into());
     }
-    let scenario = common.scenario()?;
+    let mut scenario = common.scenario()?;
+    scenario.smoother |= smooth;
     let (imu, gps) = logs.read()?;
     let samples = io::read_truth(
         truth,
