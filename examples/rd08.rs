@@ -72,7 +72,12 @@ struct Args {
     q: QArg,
     /// Engines, comma-separated: ekf (the paper's additive 16-state EKF), eskf (error-state
     /// EKF, multiplicative quaternion), ukf (unscented, on the 15-dim tangent space).
-    #[arg(long, alias = "engine", value_delimiter = ',', default_value = "ekf")]
+    #[arg(
+        long,
+        alias = "engine",
+        value_delimiter = ',',
+        default_value = "ekf,eskf,ukf"
+    )]
     engines: Vec<EngineKind>,
     /// Also run the fixed-interval smoothers (RTS for the EKFs, unscented RTS for the UKF).
     #[arg(long)]

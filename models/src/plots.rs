@@ -96,16 +96,17 @@ fn ensure_font() {
     });
 }
 
-/// The range of `values` padded by 5 %, never empty.
+/// The range of `values` padded by 5 %, never empty. With many values the extreme 0.1 %
+/// at either end are left out, so that a start-up transient (Table 3's 127 km σ before the
+/// first GPS fix) does not flatten the rest of the plot; lines beyond are clipped.
 fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values.filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if !lo.is_finite() {
+    let mut v: Vec<f64> = values.filter(|v| v.is_finite()).collect();
+    if v.is_empty() {
         return (-1.0, 1.0);
     }
+    v.sort_by(f64::total_cmp);
+    let cut = if v.len() >= 1000 { v.len() / 1000 } else { 0 };
+    let (lo, hi) = (v[cut], v[v.len() - 1 - cut]);
     let span = (hi - lo).max(1e-12 * hi.abs().max(1.0));
     (lo - 0.05 * span, hi + 0.05 * span)
 }
