@@ -384,36 +384,36 @@ pub fn write_figures(
         }
     }
     let errors: Vec<Vec<StateError>> = runs.iter().map(|r| r.errors()).collect();
+    // How a tangent σ converts to the plot's unit.
+    type Scale<'a> = &'a dyn Fn(&Estimate, usize) -> f64;
     // An error figure of the runs `which`, with the ±3σ envelope of the first of them
     // (`every_envelope = false`) or of each, in its own colour.
-    let error_figure =
-        |which: &[usize],
-         every_envelope: bool,
-         names: [&str; 3],
-         pick: &dyn Fn(&StateError) -> [f64; 3],
-         (at, scale): (usize, &dyn Fn(&Estimate, usize) -> f64)| {
-            (0..3)
-                .map(|k| {
-                    let mut series = Vec::new();
-                    for (n, &j) in which.iter().enumerate() {
-                        let err = line(errors[j].iter().map(|e| (e.t, pick(e)[k])));
-                        series.push(Series::solid(runs[j].label, err, j));
-                        if every_envelope || n == 0 {
-                            let color = if every_envelope { j } else { 7 };
-                            series.extend(envelope(&runs[j], at + k, |e| scale(e, k), color));
-                        }
+    let error_figure = |which: &[usize],
+                        every_envelope: bool,
+                        names: [&str; 3],
+                        pick: &dyn Fn(&StateError) -> [f64; 3],
+                        (at, scale): (usize, Scale)| {
+        (0..3)
+            .map(|k| {
+                let mut series = Vec::new();
+                for (n, &j) in which.iter().enumerate() {
+                    let err = line(errors[j].iter().map(|e| (e.t, pick(e)[k])));
+                    series.push(Series::solid(runs[j].label, err, j));
+                    if every_envelope || n == 0 {
+                        let color = if every_envelope { j } else { 7 };
+                        series.extend(envelope(&runs[j], at + k, |e| scale(e, k), color));
                     }
-                    panel(names[k], series)
-                })
-                .collect::<Vec<_>>()
-        };
+                }
+                panel(names[k], series)
+            })
+            .collect::<Vec<_>>()
+    };
     let metres = |e: &Estimate, k: usize| {
         let (rn, rm) = radii(e.x[3]);
         [rm + e.x[5], (rn + e.x[5]) * e.x[3].cos(), 1.0][k]
     };
     let deg = |_: &Estimate, _: usize| 180.0 / std::f64::consts::PI;
     let one = |_: &Estimate, _: usize| 1.0;
-    type Scale<'a> = &'a dyn Fn(&Estimate, usize) -> f64;
     let velocity: ([&str; 3], usize, Scale) = (["v_N (m/s)", "v_E (m/s)", "v_D (m/s)"], 0, &one);
     let position: ([&str; 3], usize, Scale) = (["north (m)", "east (m)", "down (m)"], 3, &metres);
     let attitude: ([&str; 3], usize, Scale) = (["x (deg)", "y (deg)", "z (deg)"], 6, &deg);
