@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::earth::{dcm_body_to_ned, earth_rate_ned, normal_gravity, radii};
 use crate::ins::{quaternion, Gps, NE, NU, NX};
 use crate::rocket::TruthSample;
-use crate::scenario::imu_input;
+use crate::scenario::{imu_input, imu_intervals};
 use crate::sensors::ImuSample;
 
 /// The pre-launch phase.
@@ -192,14 +192,7 @@ pub fn align<F: Filter<NX, NE, NU>>(
     let every = (1.0 / pad.rate_hz).max(0.0);
     let mut next = filter.time() + every;
     let mut report = PadReport::default();
-    for pair in imu.windows(2) {
-        let (a, b) = (&pair[0], &pair[1]);
-        if b.t > t_ignition + 1e-9 {
-            break;
-        }
-        if a.t + 1e-9 < filter.time() {
-            continue;
-        }
+    for (a, b) in imu_intervals(imu, filter.time(), t_ignition) {
         filter.predict_to(&imu_input(a, b), b.t)?;
         if b.t + 1e-9 >= next {
             next += every;

@@ -421,62 +421,51 @@ pub fn write_figures(
     let pick_position = |e: &StateError| -> [f64; 3] { e.position.into() };
     let pick_attitude = |e: &StateError| -> [f64; 3] { e.attitude_deg.into() };
     let all: Vec<usize> = (0..runs.len()).collect();
-    for (name, title, (names, at, scale), pick) in [
-        (
-            "fig08_velocity_error.png",
-            "Fig. 8 — velocity error (estimate − truth)",
-            velocity,
-            &pick_velocity as &dyn Fn(&StateError) -> [f64; 3],
-        ),
-        (
-            "fig09_position_error.png",
-            "Fig. 9 — position error (estimate − truth)",
-            position,
-            &pick_position,
-        ),
-        (
-            "fig10_attitude_error.png",
-            "Attitude error (rotation truth → estimate, body axes)",
-            attitude,
-            &pick_attitude,
-        ),
-    ] {
-        save(
-            name,
-            title,
-            error_figure(&all, false, names, pick, (at, scale)),
-        )?;
-    }
-    // The engines side by side: every aided run (filters and smoothers) with its own ±3σ.
+    // The engines side by side too: every aided run (filters and smoothers), each with
+    // its own ±3σ.
     let aided: Vec<usize> = all
         .iter()
         .copied()
         .filter(|&j| runs[j].label != UNAIDED_LABEL)
         .collect();
-    if aided.len() > 1 {
-        for (name, title, (names, at, scale), pick) in [
+    for ((paper, title), (engines, what), (names, at, scale), pick) in [
+        (
             (
-                "fig11_engines_velocity.png",
-                "Engines — velocity error and ±3σ",
-                velocity,
-                &pick_velocity as &dyn Fn(&StateError) -> [f64; 3],
+                "fig08_velocity_error.png",
+                "Fig. 8 — velocity error (estimate − truth)",
             ),
+            ("fig11_engines_velocity.png", "velocity"),
+            velocity,
+            &pick_velocity as &dyn Fn(&StateError) -> [f64; 3],
+        ),
+        (
             (
-                "fig12_engines_position.png",
-                "Engines — position error and ±3σ",
-                position,
-                &pick_position,
+                "fig09_position_error.png",
+                "Fig. 9 — position error (estimate − truth)",
             ),
+            ("fig12_engines_position.png", "position"),
+            position,
+            &pick_position,
+        ),
+        (
             (
-                "fig13_engines_attitude.png",
-                "Engines — attitude error and ±3σ",
-                attitude,
-                &pick_attitude,
+                "fig10_attitude_error.png",
+                "Attitude error (rotation truth → estimate, body axes)",
             ),
-        ] {
+            ("fig13_engines_attitude.png", "attitude"),
+            attitude,
+            &pick_attitude,
+        ),
+    ] {
+        save(
+            paper,
+            title,
+            error_figure(&all, false, names, pick, (at, scale)),
+        )?;
+        if aided.len() > 1 {
             save(
-                name,
-                title,
+                engines,
+                &format!("Engines — {what} error and ±3σ"),
                 error_figure(&aided, true, names, pick, (at, scale)),
             )?;
         }

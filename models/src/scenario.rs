@@ -784,14 +784,7 @@ pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
     });
     let gps = gps.unwrap_or(&[]);
     let mut next_fix = gps.partition_point(|f| f.t <= filter.time());
-    for pair in imu.windows(2) {
-        let (a, b) = (&pair[0], &pair[1]);
-        if b.t > t_end + 1e-9 {
-            break;
-        }
-        if a.t + 1e-9 < filter.time() {
-            continue;
-        }
+    for (a, b) in imu_intervals(imu, filter.time(), t_end) {
         let u = imu_input(a, b);
         while next_fix < gps.len() && gps[next_fix].t <= b.t + 1e-9 {
             let fix = &gps[next_fix];
@@ -861,6 +854,19 @@ fn on_grid(smoothed: &[SmoothedEstimate<NX, NE>], grid: &[Estimate]) -> Vec<Esti
         }
     }
     out
+}
+
+/// The consecutive IMU sample pairs `(a, b)` with `a.t ≥ from` and `b.t ≤ to` (1 ns
+/// tolerance): the steps a filter standing at `from` takes to reach `to`.
+pub fn imu_intervals(
+    imu: &[ImuSample],
+    from: f64,
+    to: f64,
+) -> impl Iterator<Item = (&ImuSample, &ImuSample)> {
+    imu.windows(2)
+        .map(|w| (&w[0], &w[1]))
+        .skip_while(move |(a, _)| a.t + 1e-9 < from)
+        .take_while(move |(_, b)| b.t <= to + 1e-9)
 }
 
 /// The input held over the interval between two IMU samples: their mean.
