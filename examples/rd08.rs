@@ -23,6 +23,7 @@ use fusekit_models::io;
 use fusekit_models::report::{comparison_table, write_comparison};
 use fusekit_models::rocket::Rocket;
 use fusekit_models::scenario::{EngineKind, InitialError, QVariant, Scenario};
+use fusekit_models::sensors::BiasModel;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum QArg {
@@ -52,24 +53,33 @@ enum SigmaArg {
     Cubature,
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum BiasArg {
+    /// +5σ on every axis (the paper).
+    Paper,
+    /// Drawn per run from N(0, (5σ)²) with the run's seed.
+    Random,
+}
+
 /// Compare estimation engines (and the unaided INS) on the RD-08 flight.
 ///
-/// One run by default; `--runs N` adds a seeded Monte Carlo campaign of N runs.
+/// One run by default; `--runs N` adds a seeded Monte Carlo campaign of N runs. Options
+/// not given keep the scenario's values (`--config`, else the paper's).
 #[derive(Parser, Debug)]
 #[command(version, about)]
 struct Args {
-    /// Seed of the sensor noise and of the initial-estimate draw.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Flight duration analysed, from ignition (s).
-    #[arg(long, default_value_t = 52.0)]
-    duration: f64,
+    /// Seed of the sensor noise, biases, initial-estimate draw and survey errors.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Flight duration analysed, from ignition (s) [scenario default: 52].
+    #[arg(long)]
+    duration: Option<f64>,
     /// Output folder for CSV logs and PNG plots.
     #[arg(long, default_value = "rd08-out")]
     out: PathBuf,
-    /// Which process-noise variant of eq. 29 the filter uses.
-    #[arg(long, value_enum, default_value = "consistent")]
-    q: QArg,
+    /// Which process-noise variant of eq. 29 the filter uses [default: consistent].
+    #[arg(long, value_enum)]
+    q: Option<QArg>,
     /// Engines, comma-separated: ekf (the paper's additive 16-state EKF), eskf (error-state
     /// EKF, multiplicative quaternion), ukf (unscented, on the 15-dim tangent space).
     #[arg(
@@ -82,21 +92,27 @@ struct Args {
     /// Also run the fixed-interval smoothers (RTS for the EKFs, unscented RTS for the UKF).
     #[arg(long)]
     smooth: bool,
-    /// Seconds on the pad before ignition with zero-velocity and known-position
-    /// pseudo-measurements (0: the paper's cold start at ignition).
-    #[arg(long, default_value_t = 0.0)]
-    pad: f64,
-    /// 1σ of the surveyed rail attitude fused on the pad (deg); 0: zero velocity and
-    /// position only.
-    #[arg(long, default_value_t = 1.0)]
-    pad_attitude_sigma: f64,
-    /// The UKF's sigma-point rule.
-    #[arg(long, value_enum, default_value = "merwe")]
-    sigma_points: SigmaArg,
-    /// Initial estimate. `drawn` is what a consistency (ANEES) study assumes, but Table 3's
-    /// P₀ is harsh (σ_λ = 0.04 rad is 255 km): use it with `--pad`.
-    #[arg(long, value_enum, default_value = "paper")]
-    init: InitArg,
+    /// Seconds on the pad before ignition, with zero-velocity, zero-rate and survey
+    /// pseudo-measurements (0: the paper's cold start at ignition) [default: 0].
+    #[arg(long)]
+    pad: Option<f64>,
+    /// 1σ of the rail-attitude survey fused on the pad (deg; 0: none) [default: 1].
+    #[arg(long)]
+    pad_attitude_sigma: Option<f64>,
+    /// Fuse no zero-rate pseudo-measurement on the pad.
+    #[arg(long)]
+    no_zero_rate: bool,
+    /// The UKF's sigma-point rule [default: merwe].
+    #[arg(long, value_enum)]
+    sigma_points: Option<SigmaArg>,
+    /// Initial estimate [default: paper]. `drawn` is what a consistency (ANEES) study
+    /// assumes, but Table 3's P₀ is harsh (σ_λ = 0.04 rad is 255 km): use it with `--pad`.
+    #[arg(long, value_enum)]
+    init: Option<InitArg>,
+    /// True sensor biases [default: paper for one run, random for a campaign, whose runs
+    /// must differ in every random quantity].
+    #[arg(long, value_enum)]
+    biases: Option<BiasArg>,
     /// Monte Carlo runs (seeds seed, seed + 1, …); 1 is the single comparison only.
     #[arg(long, default_value_t = 1)]
     runs: usize,
@@ -130,27 +146,49 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let Some(&main_engine) = engines.first() else {
         return Err("--engines needs at least one engine".into());
     };
-    scenario.seed = args.seed;
-    scenario.duration_s = args.duration;
     scenario.engine = main_engine;
-    scenario.smoother = args.smooth;
-    scenario.pad.duration_s = args.pad;
-    scenario.pad.attitude_sigma_deg = args.pad_attitude_sigma;
+    scenario.smoother |= args.smooth;
+    scenario.pad.zero_rate &= !args.no_zero_rate;
+    if let Some(v) = args.seed {
+        scenario.seed = v;
+    }
+    if let Some(v) = args.duration {
+        scenario.duration_s = v;
+    }
+    if let Some(v) = args.pad {
+        scenario.pad.duration_s = v;
+    }
+    if let Some(v) = args.pad_attitude_sigma {
+        scenario.pad.attitude_sigma_deg = v;
+    }
     scenario.pad.validate()?;
-    scenario.sigma_points = match args.sigma_points {
-        SigmaArg::Merwe => SigmaPoints::default(),
-        SigmaArg::Julier => SigmaPoints::Julier { kappa: -12.0 },
-        SigmaArg::Cubature => SigmaPoints::Cubature,
-    };
-    scenario.q_variant = match args.q {
-        QArg::Consistent => QVariant::Consistent,
-        QArg::Literal => QVariant::Literal,
-    };
-    scenario.initial_error = match args.init {
-        InitArg::Paper => InitialError::Paper,
-        InitArg::Drawn => InitialError::DrawnFromP0,
-        InitArg::Truth => InitialError::Truth,
-    };
+    if let Some(v) = args.sigma_points {
+        scenario.sigma_points = match v {
+            SigmaArg::Merwe => SigmaPoints::default(),
+            SigmaArg::Julier => SigmaPoints::Julier { kappa: -12.0 },
+            SigmaArg::Cubature => SigmaPoints::Cubature,
+        };
+    }
+    if let Some(v) = args.q {
+        scenario.q_variant = match v {
+            QArg::Consistent => QVariant::Consistent,
+            QArg::Literal => QVariant::Literal,
+        };
+    }
+    if let Some(v) = args.init {
+        scenario.initial_error = match v {
+            InitArg::Paper => InitialError::Paper,
+            InitArg::Drawn => InitialError::DrawnFromP0,
+            InitArg::Truth => InitialError::Truth,
+        };
+    }
+    let biases = args.biases.or((args.runs > 1).then_some(BiasArg::Random));
+    if let Some(v) = biases {
+        scenario.sensors.bias = match v {
+            BiasArg::Paper => BiasModel::PlusSigmaMultiple,
+            BiasArg::Random => BiasModel::Random,
+        };
+    }
 
     // 1. Truth: the 6-DOF flight.
     let t0 = Instant::now();
@@ -185,7 +223,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         case.log.imu.len(),
         case.log.gps.len(),
         scenario.initial_error,
-        pad_words(&scenario, &runs[0].run.pad)
+        pad_words(&scenario, Some(&runs[0].run.pad))
     );
     println!("{table}");
 
@@ -240,11 +278,18 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-fn pad_words(scenario: &Scenario, pad: &fusekit_models::pad::PadReport) -> String {
-    if scenario.pad.duration_s > 0.0 {
+fn pad_words(scenario: &Scenario, report: Option<&fusekit_models::pad::PadReport>) -> String {
+    let pad = &scenario.pad;
+    if pad.duration_s > 0.0 {
+        let epochs = report.map_or(String::new(), |r| {
+            format!(", {} epochs, {} gated", r.updates, r.rejected)
+        });
         format!(
-            "{:.0} s pad alignment ({} pseudo-measurement pairs, {} gated)",
-            scenario.pad.duration_s, pad.updates, pad.rejected
+            "{:.0} s pad alignment (zero velocity{}, survey σ {} m / {}°{epochs})",
+            pad.duration_s,
+            if pad.zero_rate { " and rate" } else { "" },
+            pad.position_sigma_m,
+            pad.attitude_sigma_deg
         )
     } else {
         "cold start at ignition".to_string()

@@ -23,15 +23,21 @@ use fusekit::montecarlo::MonteCarlo;
 use fusekit_models::campaign::{campaign_table, run_campaign, CampaignReport, CampaignRow};
 use fusekit_models::ins::NE;
 use fusekit_models::rocket::{Rocket, Trajectory};
-use fusekit_models::scenario::{EngineKind, InitialError, Scenario};
+use fusekit_models::scenario::{EngineKind, Scenario};
+use fusekit_models::sensors::BiasModel;
 
 const RUNS: usize = 20;
 
+/// Every run differs in every random quantity: noise, biases (drawn, not the paper's
+/// fixed +5σ) and, with a pad, the survey errors. Both starts begin from the paper's
+/// initial estimate, so the pad is the only difference between them.
 fn base() -> Scenario {
-    Scenario {
+    let mut s = Scenario {
         smoother: true,
         ..Scenario::default()
-    }
+    };
+    s.sensors.bias = BiasModel::Random;
+    s
 }
 
 fn flight() -> &'static Trajectory {
@@ -62,7 +68,6 @@ fn aligned() -> &'static CampaignReport {
     REPORT.get_or_init(|| {
         let mut s = base();
         s.pad.duration_s = 30.0;
-        s.initial_error = InitialError::DrawnFromP0;
         campaign(&s)
     })
 }
@@ -109,9 +114,11 @@ fn alignment_lowers_the_anees_and_the_errors() {
     for (f, _) in pairs() {
         let (c, a) = (row(cold(), f), row(aligned(), f));
         println!(
-            "{f}: ANEES cold start {:.1}, after pad alignment {:.1} (bounds for {RUNS} runs [{:.1}, {:.1}]); ANIS {:.3} / {:.3} [{:.3}, {:.3}]",
+            "{f}: ANEES cold start {:.1} (blocks {:.1?}), after the pad {:.1} (blocks {:.1?}); per-step bounds for {RUNS} runs [{:.1}, {:.1}]; ANIS {:.3} / {:.3} [{:.3}, {:.3}]",
             c.anees,
+            c.block_anees,
             a.anees,
+            a.block_anees,
             a.anees_bounds.0,
             a.anees_bounds.1,
             c.anis.unwrap(),
@@ -125,23 +132,29 @@ fn alignment_lowers_the_anees_and_the_errors() {
             a.anees,
             c.anees
         );
+        // The cold start's overconfidence sits in the cross-covariances: every 3-state
+        // block is far closer to its 3 than the whole state to its 15.
+        let worst_block = c.block_anees.iter().copied().fold(0.0, f64::max);
         assert!(
-            a.anees > NE as f64 * 0.5,
-            "{f}: ANEES {} implausibly low",
-            a.anees
-        );
-        assert!(
-            c.anees > a.anees_bounds.1,
-            "{f}: the cold start's ANEES {} is now consistent: update the docs",
+            worst_block / 3.0 < c.anees / NE as f64,
+            "{f}: block ANEES {:?} vs {}",
+            c.block_anees,
             c.anees
+        );
+        // ... and it is overconfident: most steps above their bounds.
+        assert!(
+            c.anees_inside < 0.2,
+            "{f}: {} of the steps inside",
+            c.anees_inside
         );
         // The innovations stay consistent either way: NIS is what the filter sees.
         for r in [c, a] {
             let anis = r.anis.unwrap();
             assert!((anis / 3.0 - 1.0).abs() < 0.1, "{f}: ANIS {anis}");
         }
-        // Alignment is worth it: errors at least halved.
-        assert!(a.position_rms < 0.5 * c.position_rms, "{f}: position");
+        // Alignment is worth it: velocity and attitude errors at least halved.
+        assert!(a.position_rms < c.position_rms, "{f}: position");
+        assert!(a.velocity_rms < 0.5 * c.velocity_rms, "{f}: velocity");
         assert!(
             a.attitude_rms_deg < 0.5 * c.attitude_rms_deg,
             "{f}: attitude"

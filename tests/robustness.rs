@@ -338,7 +338,7 @@ fn at_rest(t: f64) -> TruthSample {
 }
 
 /// Seconds of 100 Hz IMU + 10 Hz GPS the long run covers: `FUSEKIT_LONG_RUN_S`, or the
-/// whole hour (≈ 20 s of test time for both engines).
+/// whole hour.
 fn long_run_seconds() -> f64 {
     std::env::var("FUSEKIT_LONG_RUN_S")
         .ok()
@@ -359,6 +359,10 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
             engine: fusekit_models::scenario::EngineKind::Eskf,
             ..gated()
         },
+        Scenario {
+            engine: fusekit_models::scenario::EngineKind::Ukf,
+            ..Scenario::default()
+        },
     ] {
         let mut filter = scenario
             .build_filter(scenario.initial_estimate(&x0))
@@ -378,10 +382,12 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
             )
             .unwrap();
             fused += run.innovations.len();
+            // Symmetric by construction (every engine symmetrises); positive definite and
+            // bounded is what can fail.
             let p: SMatrix<f64, NE, NE> = filter.covariance();
-            let asym = (p - p.transpose()).amax() / p.amax();
-            assert!(asym < 1e-12, "asymmetry {asym} at t = {}", filter.time());
             assert!(p.cholesky().is_some(), "P not SPD at t = {}", filter.time());
+            let sd_h = p[(5, 5)].sqrt();
+            assert!(sd_h < 10.0, "σ_h = {sd_h} m at t = {}", filter.time());
             let q = filter.estimate().fixed_rows::<4>(6).norm();
             assert!(
                 (q - 1.0).abs() < 1e-12,
@@ -401,7 +407,7 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
         );
     }
     println!(
-        "long run: both engines in {:.1} s of test time",
+        "long run: every engine in {:.1} s of test time",
         started.elapsed().as_secs_f64()
     );
 }

@@ -35,6 +35,9 @@ pub struct RowSample {
     pub metrics: RunMetrics,
     /// NEES (15 dof) at every estimate (NaN where P was singular).
     pub nees: Vec<f64>,
+    /// Time-averaged NEES of each 3-state block (velocity, position, attitude, gyro
+    /// bias, accelerometer bias; 3 dof each).
+    pub block_nees: [f64; 5],
     /// NIS (3 dof) of every accepted GPS update.
     pub nis: Vec<f64>,
 }
@@ -55,12 +58,18 @@ pub struct CampaignRow {
     /// Per bias component (gx … az): the median settling time over runs (s); `None` when
     /// at least half of the runs never settle.
     pub bias_settled_median_s: [Option<f64>; 6],
-    /// Time-averaged ANEES.
+    /// Time average of the ANEES (the mean over runs at each step, averaged over steps).
     pub anees: f64,
-    /// Its two-sided 95 % bounds for the number of runs (per step).
+    /// The two-sided 95 % bounds of one step's ANEES for the number of runs. (The time
+    /// average has none of its own: NEES is correlated in time.)
     pub anees_bounds: (f64, f64),
-    /// Fraction of the steps whose ANEES lies inside its bounds.
+    /// Fraction of the steps whose ANEES lies inside those bounds.
     pub anees_inside: f64,
+    /// NEES values skipped as non-finite (a singular covariance), over all runs and steps.
+    pub nees_non_finite: usize,
+    /// Per 3-state block (velocity, position, attitude, gyro bias, accelerometer bias):
+    /// the mean over runs of its time-averaged NEES (3 for a consistent filter).
+    pub block_anees: [f64; 5],
     /// Pooled ANIS over accepted updates (`None` for the unaided INS).
     pub anis: Option<f64>,
     /// Its bounds.
@@ -133,11 +142,15 @@ pub fn run_campaign<O: Observer + ?Sized>(
         let rows = s.compare(&case, engines, &mut ())?;
         Ok(rows
             .into_iter()
-            .map(|r| RowSample {
-                nees: nees_series(&r.run, &case.truth),
-                nis: accepted_nis(&r.run.innovations),
-                label: r.label,
-                metrics: r.metrics,
+            .map(|r| {
+                let (nees, block_nees) = nees_series(&r.run, &case.truth);
+                RowSample {
+                    nees,
+                    block_nees,
+                    nis: accepted_nis(&r.run.innovations),
+                    label: r.label,
+                    metrics: r.metrics,
+                }
             })
             .collect::<Vec<_>>())
     });
@@ -196,7 +209,8 @@ pub fn reduce_row(samples: &[&RowSample]) -> Result<CampaignRow, CampaignError> 
     let nis: Vec<&[f64]> = samples.iter().map(|s| s.nis.as_slice()).collect();
     let anis = match PooledAnis::new(&nis, NZ, DEFAULT_CONFIDENCE) {
         Ok(a) => Some(a),
-        Err(ReduceError::NoFiniteSamples { .. }) => None, // the unaided INS fuses nothing
+        // The unaided INS and the smoothers have no innovations of their own.
+        Err(ReduceError::NoFiniteSamples { .. }) => None,
         Err(e) => return Err(wrap(e)),
     };
     let bias_settled_median_s = std::array::from_fn(|k| {
@@ -217,6 +231,10 @@ pub fn reduce_row(samples: &[&RowSample]) -> Result<CampaignRow, CampaignError> 
         anees: anees.time_average,
         anees_bounds: anees.nominal_bounds,
         anees_inside: anees.fraction_inside,
+        nees_non_finite: anees.non_finite,
+        block_anees: std::array::from_fn(|b| {
+            samples.iter().map(|s| s.block_nees[b]).sum::<f64>() / samples.len().max(1) as f64
+        }),
         anis: anis.as_ref().map(|a| a.mean),
         anis_bounds: anis.as_ref().map(|a| a.bounds),
         rejected: samples.iter().map(|s| s.metrics.rejected).sum(),
@@ -265,7 +283,8 @@ pub fn campaign_table(report: &CampaignReport) -> String {
         "att RMS (°)",
         "bias settled g x/y/z (s)",
         "bias settled a x/y/z (s)",
-        "ANEES [95% bounds] (in)",
+        "ANEES: time avg [per-step 95% bounds] (% steps in)",
+        "block ANEES v/p/θ/bg/ba",
         "ANIS [95% bounds]",
         "gated",
         "µs / IMU step",
@@ -295,6 +314,11 @@ pub fn campaign_table(report: &CampaignReport) -> String {
                     r.anees_bounds.1,
                     100.0 * r.anees_inside
                 ),
+                r.block_anees
+                    .iter()
+                    .map(|b| format!("{b:.1}"))
+                    .collect::<Vec<_>>()
+                    .join("/"),
                 match (r.anis, r.anis_bounds) {
                     (Some(a), Some((lo, hi))) => format!("{a:.2} [{lo:.2}, {hi:.2}]"),
                     _ => "—".into(),
@@ -327,6 +351,12 @@ pub fn campaign_table(report: &CampaignReport) -> String {
     out += &line(&rules.iter().map(String::as_str).collect::<Vec<_>>());
     for r in &rows {
         out += &line(&r.iter().map(String::as_str).collect::<Vec<_>>());
+    }
+    for r in report.rows.iter().filter(|r| r.nees_non_finite > 0) {
+        out += &format!(
+            "\n{}: {} NEES values skipped (singular covariance)",
+            r.label, r.nees_non_finite
+        );
     }
     out
 }

@@ -48,17 +48,32 @@ pub fn state_error(e: &Estimate, truth: &SVector<f64, NX>) -> StateError {
     }
 }
 
-/// The NEES (15 dof) of every estimate of `run` against `truth` (same grid); NaN where
-/// the covariance is singular.
-pub fn nees_series(run: &FilterRun, truth: &[SVector<f64, NX>]) -> Vec<f64> {
-    run.estimates
+/// The NEES (15 dof) of every estimate of `run` against `truth` (same grid), NaN where the
+/// covariance is singular; and the time average of each 3-state block's own NEES
+/// (velocity, position, attitude, gyro bias, accelerometer bias; 3 dof each, over the
+/// finite values): a block near 3 with a full NEES far above 15 puts the excess in the
+/// cross-covariances.
+pub fn nees_series(run: &FilterRun, truth: &[SVector<f64, NX>]) -> (Vec<f64>, [f64; 5]) {
+    let (mut sums, mut counts) = ([0.0; 5], [0usize; 5]);
+    let full = run
+        .estimates
         .iter()
         .zip(truth)
         .map(|(e, x)| {
             let tangent: SVector<f64, NE> = InsSpace::default().minus(x, &e.x);
+            for b in 0..5 {
+                let d = tangent.fixed_rows::<3>(3 * b).into_owned();
+                let p = e.p.fixed_view::<3, 3>(3 * b, 3 * b).into_owned();
+                if let Some(v) = nees(&d, &p) {
+                    sums[b] += v;
+                    counts[b] += 1;
+                }
+            }
             nees(&tangent, &e.p).unwrap_or(f64::NAN)
         })
-        .collect()
+        .collect();
+    let blocks = std::array::from_fn(|b| sums[b] / counts[b] as f64);
+    (full, blocks)
 }
 
 /// RMS (over time) and final value of each error component.

@@ -1,59 +1,71 @@
 //! Beyond the paper: pre-launch alignment on the pad.
 //!
 //! A real rocket waits on the rail before ignition. During that wait the truth is static,
-//! the same IMU runs, and the filter can fuse two pseudo-measurements for free: zero
-//! velocity, and the surveyed pad position. This levels the attitude (the accelerometers
-//! see gravity) and calibrates the gyro and accelerometer biases that are observable while
-//! static, before the flight starts — against the paper's cold start at ignition.
+//! the same IMU runs, and the filter can fuse what a static vehicle on a surveyed rail
+//! knows — each pseudo-measurement with the error it really has:
+//! - **zero velocity** ([`ZeroVelocity`]), every epoch: the vehicle does not move (its σ
+//!   stands for rail vibration and wind);
+//! - **zero angular rate** ([`ZeroRate`]), every epoch: the gyros read only their bias
+//!   and the Earth's rotation, `ω_ib = b_g + C_bn ω_ie`, with their own white noise — so
+//!   every gyro bias, the roll axis's included, becomes observable;
+//! - **the surveyed pad position** ([`known_position`]) and **the rail attitude**
+//!   ([`RailAttitude`]: the rail's azimuth and elevation fix the body x axis, the launch
+//!   lugs the roll about it), fused *once* at the start: a survey's error is a constant, so
+//!   fusing it again every epoch would pretend it averages out. Each run draws its own
+//!   survey error ([`Survey::draw`]).
 //!
-//! What stays unobservable on a static pad with only those two: the heading (these gyros
-//! cannot sense Earth rate: their bias, 0.78 °/s, is 190 times larger), the gyro bias about
-//! the local vertical (it only turns the heading), and the accelerometer bias along the
-//! gravity direction against a tilt — the rocket points 85° up, so the vertical is nearly
-//! the body x (roll) axis. Over a 60 s wait that roll-axis gyro bias turns the heading by
-//! tens of degrees, and the EKF's linearisation, far outside its small-angle regime, then
-//! believes in a heading it has not observed.
-//!
-//! A rocket on a rail knows one more thing: the rail's surveyed azimuth and elevation,
-//! i.e. its attitude up to the roll about the rail. [`PadAlignment::attitude_sigma_deg`]
-//! fuses that as a third pseudo-measurement ([`RailAttitude`]), which makes the heading
-//! and the roll-axis gyro bias observable on the pad (0 turns it off).
+//! What stays unobservable on a static pad without the rail attitude: the heading. These
+//! gyros cannot sense the Earth's rotation (their bias, 0.78 °/s, is 190 times larger),
+//! and with zero velocity alone the roll-axis gyro bias turns the heading freely — the
+//! rocket points 85° up, so body x is nearly the local vertical.
 
-use fusekit::manifold::{quat_conj, quat_log, quat_mul};
+use fusekit::manifold::{quat_conj, quat_exp, quat_log, quat_mul};
 use fusekit::{Filter, FilterError, MeasurementModel, Scalar};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::earth::{dcm_body_to_ned, earth_rate_ned, normal_gravity, radii};
-use crate::ins::{quaternion, Gps, NE, NU, NX};
+use crate::ins::{quaternion, Gps, GYRO_BIAS, NE, NU, NX, POS};
 use crate::rocket::TruthSample;
 use crate::scenario::{imu_input, imu_intervals};
 use crate::sensors::ImuSample;
+
+/// The longest pad wait accepted (s): one hour, so that the simulated IMU log stays in
+/// memory.
+pub const MAX_PAD_S: f64 = 3600.0;
 
 /// The pre-launch phase.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct PadAlignment {
-    /// How long the rocket waits on the pad before ignition (s); 0 is the paper's cold start.
+    /// How long the rocket waits on the pad before ignition (s); 0 is the paper's cold
+    /// start. At most [`MAX_PAD_S`].
     pub duration_s: f64,
-    /// Rate of the pseudo-measurements (Hz).
+    /// Rate of the zero-velocity and zero-rate pseudo-measurements (Hz).
     pub rate_hz: f64,
     /// 1σ of the zero-velocity pseudo-measurement (m/s): what rail vibration and wind
     /// leave of "static".
     pub zero_velocity_sigma: f64,
-    /// 1σ of the surveyed pad position, per axis (m).
+    /// Fuse the zero-rate pseudo-measurement (σ: the gyros' own white noise).
+    pub zero_rate: bool,
+    /// 1σ of the surveyed pad position, per axis (m); 0 fuses no position.
     pub position_sigma_m: f64,
     /// 1σ of the surveyed rail attitude, per axis (deg); 0 fuses no attitude.
     pub attitude_sigma_deg: f64,
 }
 
 impl Default for PadAlignment {
-    /// Off (the paper's cold start); with a `duration_s`: 10 Hz, 0.01 m/s, 1 m, 1°.
+    /// Off (the paper's cold start); with a `duration_s`: 10 Hz, 0.01 m/s, zero rate on,
+    /// a 1 m position and a 1° attitude survey.
     fn default() -> Self {
         Self {
             duration_s: 0.0,
             rate_hz: 10.0,
             zero_velocity_sigma: 0.01,
+            zero_rate: true,
             position_sigma_m: 1.0,
             attitude_sigma_deg: 1.0,
         }
@@ -61,26 +73,28 @@ impl Default for PadAlignment {
 }
 
 impl PadAlignment {
-    /// Checks the values: a finite wait ≥ 0, and (for a wait) a positive rate and σs.
+    /// Checks the values: a wait in `[0, MAX_PAD_S]`, a positive rate and zero-velocity σ,
+    /// survey σs ≥ 0.
     pub fn validate(&self) -> Result<(), String> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
-        if !(self.duration_s.is_finite() && self.duration_s >= 0.0) {
-            return Err(format!("pad.duration_s = {} must be ≥ 0", self.duration_s));
-        }
-        if !(self.attitude_sigma_deg.is_finite() && self.attitude_sigma_deg >= 0.0) {
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        if !(non_negative(self.duration_s) && self.duration_s <= MAX_PAD_S) {
             return Err(format!(
-                "pad.attitude_sigma_deg = {} must be ≥ 0",
-                self.attitude_sigma_deg
+                "pad.duration_s = {} must be in [0, {MAX_PAD_S}] s",
+                self.duration_s
             ));
         }
-        if self.duration_s > 0.0
-            && !(positive(self.rate_hz)
-                && positive(self.zero_velocity_sigma)
-                && positive(self.position_sigma_m))
+        if !(non_negative(self.position_sigma_m) && non_negative(self.attitude_sigma_deg)) {
+            return Err(format!(
+                "pad: position_sigma_m = {}, attitude_sigma_deg = {} must be ≥ 0",
+                self.position_sigma_m, self.attitude_sigma_deg
+            ));
+        }
+        if self.duration_s > 0.0 && !(positive(self.rate_hz) && positive(self.zero_velocity_sigma))
         {
             return Err(format!(
-                "pad: rate_hz = {}, zero_velocity_sigma = {}, position_sigma_m = {} must be positive",
-                self.rate_hz, self.zero_velocity_sigma, self.position_sigma_m
+                "pad: rate_hz = {}, zero_velocity_sigma = {} must be positive",
+                self.rate_hz, self.zero_velocity_sigma
             ));
         }
         Ok(())
@@ -101,6 +115,29 @@ impl MeasurementModel<NX, 3> for ZeroVelocity {
 
     fn noise(&self) -> SMatrix<f64, 3, 3> {
         Matrix3::identity() * self.sigma.powi(2)
+    }
+}
+
+/// The zero-angular-rate pseudo-measurement of a static vehicle: the gyro sample `z`
+/// against `h(x) = b_g + C_bn(q) ω_ie^n` (no rotation relative to the Earth, no transport
+/// rate at rest).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ZeroRate {
+    /// The Earth's rotation in NED at the pad (rad/s).
+    pub earth_rate_ned: Vector3<f64>,
+    /// The gyros' white noise, 1σ per axis (rad/s).
+    pub sigma: [f64; 3],
+}
+
+impl MeasurementModel<NX, 3> for ZeroRate {
+    fn measure<S: Scalar>(&self, x: &SVector<S, NX>) -> SVector<S, 3> {
+        let c_bn = dcm_body_to_ned(&quaternion(x)).transpose();
+        let bias = Vector3::new(x[GYRO_BIAS], x[GYRO_BIAS + 1], x[GYRO_BIAS + 2]);
+        bias + c_bn * self.earth_rate_ned.map(S::from_f64)
+    }
+
+    fn noise(&self) -> SMatrix<f64, 3, 3> {
+        Matrix3::from_diagonal(&Vector3::from(self.sigma).map(|s| s * s))
     }
 }
 
@@ -137,6 +174,55 @@ pub fn known_position(lat: f64, h: f64, sigma_m: f64) -> Gps {
     }
 }
 
+/// What the pad's survey says: the pad position and the rail attitude, each with its
+/// (constant) survey error.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Survey {
+    /// Surveyed latitude, longitude (rad) and height (m).
+    pub site: Vector3<f64>,
+    /// Surveyed body→NED quaternion on the rail.
+    pub q_rail: Vector4<f64>,
+}
+
+impl Survey {
+    /// The survey that says exactly `x`'s position and attitude (real data: what the
+    /// surveyor measured; its error is unknown).
+    pub fn of(x: &SVector<f64, NX>) -> Self {
+        Survey {
+            site: x.fixed_rows::<3>(POS).into_owned(),
+            q_rail: quaternion(x),
+        }
+    }
+
+    /// The survey of a vehicle whose true state is `x` (on the rail), with errors drawn
+    /// from the configured σs: north, east, down in metres and a body-axes rotation, from
+    /// a stream of their own seeded by `seed`.
+    pub fn draw(x: &SVector<f64, NX>, pad: &PadAlignment, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5A4D_E7ED_0000_0000);
+        let mut normal3 = || {
+            let mut v = Vector3::zeros();
+            for c in v.iter_mut() {
+                *c = StandardNormal.sample(&mut rng);
+            }
+            v
+        };
+        let (dp, dtheta) = (
+            normal3() * pad.position_sigma_m,
+            normal3() * pad.attitude_sigma_deg.to_radians(),
+        );
+        let (lat, h) = (x[POS], x[POS + 2]);
+        let (rn, rm) = radii(lat);
+        Survey {
+            site: Vector3::new(
+                lat + dp[0] / (rm + h),
+                x[POS + 1] + dp[1] / ((rn + h) * lat.cos()),
+                h - dp[2],
+            ),
+            q_rail: quat_mul(&quaternion(x), &quat_exp(&dtheta)),
+        }
+    }
+}
+
 /// The truth of a static wait of `duration_s` before `first` (the flight's ignition
 /// sample), at `rate_hz`, ending one sample before `first.t`: the vehicle at rest at
 /// `first`'s position and attitude, its ideal IMU reading Earth rate and the reaction to
@@ -152,7 +238,7 @@ pub fn pad_truth(first: &TruthSample, duration_s: f64, rate_hz: f64) -> Vec<Trut
         on_rail: true,
         ..*first
     };
-    let n = (duration_s * rate_hz).round() as usize;
+    let n = (duration_s.clamp(0.0, MAX_PAD_S) * rate_hz).round() as usize;
     (0..n)
         .map(|k| TruthSample {
             t: first.t - (n - k) as f64 / rate_hz,
@@ -164,45 +250,58 @@ pub fn pad_truth(first: &TruthSample, duration_s: f64, rate_hz: f64) -> Vec<Trut
 /// What the alignment did.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct PadReport {
-    /// Pseudo-measurement epochs fused (each one zero-velocity, one position and, if
-    /// configured, one rail-attitude update).
+    /// Pseudo-measurement epochs (each one zero-velocity and, if configured, one zero-rate
+    /// update).
     pub updates: usize,
-    /// Of them, rejected by the gate.
+    /// Pseudo-measurements rejected by the gate (survey fixes included).
     pub rejected: usize,
 }
 
-/// Runs `filter` through the IMU samples before `t_ignition`, fusing zero velocity, the
-/// pad position `site = (lat, lon, h)` and (if configured) the rail attitude `q_rail` at
-/// the configured rate. Leaves the filter at `t_ignition`.
+/// Runs `filter` through the IMU samples up to `t_ignition`: fuses the `survey` once at
+/// the start (position and rail attitude, if their σ is set), then zero velocity and (if
+/// configured) zero rate with the gyro σs `gyro_sigma` at the configured rate. Leaves the
+/// filter at `t_ignition`.
 pub fn align<F: Filter<NX, NE, NU>>(
     filter: &mut F,
     imu: &[ImuSample],
     pad: &PadAlignment,
-    (site, q_rail): (&Vector3<f64>, &Vector4<f64>),
+    survey: &Survey,
+    gyro_sigma: [f64; 3],
     t_ignition: f64,
 ) -> Result<PadReport, FilterError> {
+    let mut report = PadReport::default();
+    if pad.position_sigma_m > 0.0 {
+        let fix = known_position(survey.site[0], survey.site[2], pad.position_sigma_m);
+        let i = filter.update(&fix, &survey.site)?;
+        report.rejected += usize::from(!i.accepted);
+    }
+    if pad.attitude_sigma_deg > 0.0 {
+        let rail = RailAttitude {
+            q_rail: survey.q_rail,
+            sigma: pad.attitude_sigma_deg.to_radians(),
+        };
+        let i = filter.update(&rail, &Vector3::zeros())?;
+        report.rejected += usize::from(!i.accepted);
+    }
     let zupt = ZeroVelocity {
         sigma: pad.zero_velocity_sigma,
     };
-    let rail = (pad.attitude_sigma_deg > 0.0).then(|| RailAttitude {
-        q_rail: *q_rail,
-        sigma: pad.attitude_sigma_deg.to_radians(),
-    });
-    let fix = known_position(site[0], site[2], pad.position_sigma_m);
-    let every = (1.0 / pad.rate_hz).max(0.0);
+    let zaru = ZeroRate {
+        earth_rate_ned: earth_rate_ned(survey.site[0]),
+        sigma: gyro_sigma,
+    };
+    let every = 1.0 / pad.rate_hz;
     let mut next = filter.time() + every;
-    let mut report = PadReport::default();
     for (a, b) in imu_intervals(imu, filter.time(), t_ignition) {
         filter.predict_to(&imu_input(a, b), b.t)?;
         if b.t + 1e-9 >= next {
             next += every;
-            let v = filter.update(&zupt, &Vector3::zeros())?;
-            let p = filter.update(&fix, site)?;
             report.updates += 1;
-            report.rejected += usize::from(!v.accepted) + usize::from(!p.accepted);
-            if let Some(rail) = &rail {
-                let a = filter.update(rail, &Vector3::zeros())?;
-                report.rejected += usize::from(!a.accepted);
+            let v = filter.update(&zupt, &Vector3::zeros())?;
+            report.rejected += usize::from(!v.accepted);
+            if pad.zero_rate {
+                let w = filter.update(&zaru, &b.gyro)?;
+                report.rejected += usize::from(!w.accepted);
             }
         }
     }

@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::ins::{Gps, Ins, InsSpace, GYRO_BIAS, NE, NU, NX, NZ};
 use crate::metrics::{run_metrics, RunMetrics};
-use crate::pad::{align, pad_truth, PadAlignment, PadReport};
+use crate::pad::{align, pad_truth, PadAlignment, PadReport, Survey};
 use crate::rocket::{Rocket, SimConfig, SimError, Trajectory, TruthSample};
 use crate::sensors::{simulate_sensors, GpsFix, ImuSample, SensorConfig, SensorError, SensorLog};
 
@@ -361,7 +361,8 @@ impl Rd08Case {
                 k += 1;
             }
             match truth.get(k) {
-                Some(x) if (x.t - s.t).abs() <= TOL => samples.push(*x),
+                // Snapped to the IMU time: estimates and truth then share one grid.
+                Some(x) if (x.t - s.t).abs() <= TOL => samples.push(TruthSample { t: s.t, ..*x }),
                 _ => return Err(CaseError::TruthGrid { t: s.t }),
             }
         }
@@ -397,6 +398,23 @@ pub enum CaseError {
     /// A filter step failed.
     #[error("filter: {0}")]
     Filter(#[from] FilterError),
+    /// A pad alignment was asked for, but the vehicle is not at rest at the first truth
+    /// sample (ignition).
+    #[error("pad alignment needs the vehicle at rest at ignition, but at t = {t} s it moves at {speed} m/s")]
+    NotAtRest {
+        /// The first truth time (s).
+        t: f64,
+        /// Its speed (m/s).
+        speed: f64,
+    },
+    /// The smoother returned estimates that do not fall on the filter's grid.
+    #[error("{smoothed} smoothed estimates on the grid of {estimates} filtered ones")]
+    SmoothedOffGrid {
+        /// Smoothed estimates found on the grid.
+        smoothed: usize,
+        /// Filtered estimates.
+        estimates: usize,
+    },
     /// A pad alignment was asked for, but the IMU log does not reach back far enough.
     #[error("pad alignment of {wait} s needs IMU data from t = {needed} s, but the log starts at t = {first} s")]
     NoPadData {
@@ -492,15 +510,26 @@ impl Scenario {
         with_gps: bool,
         observer: &mut dyn RunObserver,
     ) -> Result<(FilterRun, RunMetrics), CaseError> {
-        let (Some(first), Some(last)) = (case.flight.samples.first(), case.flight.samples.last())
-        else {
+        let (Some(first), Some(last), Some(x0)) = (
+            case.flight.samples.first(),
+            case.flight.samples.last(),
+            case.truth.first(),
+        ) else {
             return Err(CaseError::Sensors(SensorError::EmptyTruth));
         };
-        let x0_hat = self.initial_estimate(&case.truth[0]);
+        let x0_hat = self.initial_estimate(x0);
         let (mut filter, pad) = if self.pad.duration_s > 0.0 {
+            if first.v_ned.norm() > 0.01 {
+                return Err(CaseError::NotAtRest {
+                    t: first.t,
+                    speed: first.v_ned.norm(),
+                });
+            }
+            // The wait must be in the log, to within one IMU interval.
             let needed = first.t - self.pad.duration_s;
+            let interval = 1.0 / self.sensors.imu_rate_hz;
             let start = case.log.imu.iter().find(|s| s.t >= needed - 1e-9);
-            let Some(start) = start.filter(|s| s.t <= needed + 1.0 / self.pad.rate_hz) else {
+            let Some(start) = start.filter(|s| s.t <= needed + interval + 1e-9) else {
                 return Err(CaseError::NoPadData {
                     wait: self.pad.duration_s,
                     needed,
@@ -508,13 +537,14 @@ impl Scenario {
                 });
             };
             let mut filter = self.build_filter_at(x0_hat, start.t)?;
-            let site = case.truth[0].fixed_rows::<3>(crate::ins::POS).into_owned();
-            let rail = crate::ins::quaternion(&case.truth[0]);
+            let survey = Survey::draw(x0, &self.pad, self.seed);
+            let gyro_sigma = self.sensors.gyro_noise_std;
             let report = align(
                 &mut filter,
                 &case.log.imu,
                 &self.pad,
-                (&site, &rail),
+                &survey,
+                gyro_sigma,
                 first.t,
             )?;
             (filter, report)
@@ -534,7 +564,12 @@ impl Scenario {
         if self.smoother {
             smooth_run(&filter, &mut run)?;
         }
-        if run.estimates.len() != case.truth.len() {
+        let off_grid = run
+            .estimates
+            .iter()
+            .zip(&case.flight.samples)
+            .find(|(e, s)| (e.t - s.t).abs() > 1e-6);
+        if run.estimates.len() != case.truth.len() || off_grid.is_some() {
             return Err(CaseError::Misaligned {
                 estimates: run.estimates.len(),
                 truth: case.truth.len(),
@@ -730,13 +765,14 @@ pub struct FilterRun {
 }
 
 impl FilterRun {
-    /// The smoothed pass as a run of its own (same innovations; its wall time is the
-    /// smoother's), for scoring and plotting like any run.
+    /// The smoothed pass as a run of its own, for scoring and plotting like any run: no
+    /// innovations of its own (its NIS would be the filter's), its wall time the
+    /// smoother's.
     pub fn smoothed_run(&self) -> Option<FilterRun> {
         let estimates = self.smoothed.clone()?;
         Some(FilterRun {
             estimates,
-            innovations: self.innovations.clone(),
+            innovations: Vec::new(),
             wall_time_s: self.smooth_time_s,
             predict_time_s: 0.0,
             update_time_s: 0.0,
@@ -794,7 +830,8 @@ pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
             }
             let z = SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h);
             let started = std::time::Instant::now();
-            filter.predict_to(&u, fix.t.max(filter.time()))?;
+            // A stamp within the tolerance after b is fused at b.
+            filter.predict_to(&u, fix.t.min(b.t).max(filter.time()))?;
             let predicted = std::time::Instant::now();
             let innovation = filter.update(gps_model, &z)?;
             predicting += predicted - started;
@@ -827,9 +864,9 @@ pub fn smooth_run(filter: &InsFilter, run: &mut FilterRun) -> Result<(), CaseErr
     run.smooth_time_s = started.elapsed().as_secs_f64();
     let on_grid = on_grid(&smoothed, &run.estimates);
     if on_grid.len() != run.estimates.len() {
-        return Err(CaseError::Misaligned {
-            estimates: on_grid.len(),
-            truth: run.estimates.len(),
+        return Err(CaseError::SmoothedOffGrid {
+            smoothed: on_grid.len(),
+            estimates: run.estimates.len(),
         });
     }
     run.smoothed = Some(on_grid);
@@ -846,11 +883,10 @@ fn on_grid(smoothed: &[SmoothedEstimate<NX, NE>], grid: &[Estimate]) -> Vec<Esti
             k += 1;
         }
         if let Some(s) = smoothed.get(k).filter(|s| (s.t - g.t).abs() <= 1e-9) {
-            out.push(Estimate {
-                t: s.t,
-                x: s.x,
-                p: s.p,
-            });
+            // The RTS correction of the additive EKF leaves |q| ≠ 1.
+            let mut x = s.x;
+            InsSpace::default().normalize(&mut x);
+            out.push(Estimate { t: s.t, x, p: s.p });
         }
     }
     out

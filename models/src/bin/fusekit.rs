@@ -18,6 +18,7 @@ use clap::{Args, Parser, Subcommand};
 use fusekit::Filter;
 use fusekit_models::ins::NX;
 use fusekit_models::io::{self, ReadOptions};
+use fusekit_models::pad::{align, pad_truth, Survey};
 use fusekit_models::report::{comparison_table, write_comparison, write_run};
 use fusekit_models::rocket::Rocket;
 use fusekit_models::scenario::{
@@ -300,15 +301,19 @@ fn simulate(common: &Common) -> Result<Vec<PathBuf>> {
     let flight = scenario.fly(&Rocket::rd08()?)?;
     spinner.finish_and_clear();
     let case = scenario.sense(flight)?;
+    // With a pad wait the IMU starts before ignition: so does the truth written.
+    let first = &case.flight.samples[0];
+    let mut truth = pad_truth(first, scenario.pad.duration_s, scenario.sensors.imu_rate_hz);
+    truth.extend_from_slice(&case.flight.samples);
     println!(
         "RD-08 flight: {:.2} s, {} truth samples, {} IMU samples, {} GPS fixes",
         case.flight.duration(),
-        case.flight.samples.len(),
+        truth.len(),
         case.log.imu.len(),
         case.log.gps.len()
     );
     let (imu, gps) = (&case.log.imu, &case.log.gps);
-    let mut files = io::write_logs(common.out_dir()?, Some(&case.flight.samples), imu, gps)?;
+    let mut files = io::write_logs(common.out_dir()?, Some(&truth), imu, gps)?;
     files.push(common.write_scenario(&scenario)?);
     Ok(files)
 }
@@ -386,9 +391,27 @@ fn run(
     let (t0, t1) = (imu[0].t, imu[imu.len() - 1].t);
     let x0 = initial_state(initial, t0)?;
     let mut filter = scenario.build_filter_at(scenario.initial_estimate(&x0), t0)?;
-    let mut progress = Progress::new();
     let name = scenario.engine.name();
-    progress.started(name, t0, t1);
+    let pad = &scenario.pad;
+    if pad.duration_s > 0.0 {
+        // The log's first `duration_s` are the wait on the pad, at the initial state.
+        let report = align(
+            &mut filter,
+            &imu,
+            pad,
+            &Survey::of(&x0),
+            scenario.sensors.gyro_noise_std,
+            t0 + pad.duration_s,
+        )?;
+        println!(
+            "pad alignment: {:.1} s, {} epochs, {} pseudo-measurements gated",
+            filter.time() - t0,
+            report.updates,
+            report.rejected
+        );
+    }
+    let mut progress = Progress::new();
+    progress.started(name, filter.time(), t1);
     let gps_used = (!no_gps).then_some(&gps[..]);
     let mut run = run_filter_observed(
         &mut filter,
