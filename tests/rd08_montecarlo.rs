@@ -1,21 +1,21 @@
-//! The engines over a seeded Monte Carlo campaign on RD-08 (20 runs of the 52 s flight),
-//! every engine with its smoother. Two starts, their ANEES recorded rather than hidden
-//! (`cargo test --test rd08_montecarlo -- --nocapture` prints the tables):
+//! The engines over a seeded Monte Carlo campaign on RD-08 (20 runs of the 52 s flight,
+//! biases drawn per run), every engine with its smoother. Two starts, their ANEES recorded
+//! rather than hidden (`cargo test --test rd08_montecarlo -- --nocapture` prints them):
 //! - the paper's cold start at ignition (navigation states from the truth, biases zero):
-//!   every engine is overconfident — ANEES ≈ 130–160 against the 15 it should be (100
-//!   runs), while each 3-state block alone is within ≈ 1–2× of its 3; the full-state
-//!   excess sits in the attitude/bias cross-correlations, learnt while the attitude error
-//!   is several degrees, far outside the linearisation's small-angle regime;
-//! - a 30 s pad alignment (zero velocity, known position and rail attitude) from an
-//!   initial estimate drawn from P₀: the flight starts calibrated, errors drop by an order
-//!   of magnitude and the ANEES falls to ≈ 25–27 (1.7× nominal) for every engine — and
-//!   for the unaided INS after the same alignment, so the remaining excess is in the
-//!   aligned prior or the IMU propagation, not in the GPS update. Not yet explained.
+//!   every engine is overconfident — time-averaged ANEES ≈ 140–155 here (220–231 over 100
+//!   runs) against 15, while each 3-state block alone is within 3–5.4 of its 3: the excess
+//!   sits in the attitude/bias cross-covariances, learnt while the attitude error is several
+//!   degrees, far outside the linearisation's small-angle regime;
+//! - a 30 s pad alignment (zero velocity and rate, a survey with drawn errors): ANEES
+//!   ≈ 31–54, the excess in the velocity and accelerometer-bias blocks — the IMU sampled
+//!   instantaneously and held over each step, whose error during the thrust transients Q
+//!   does not model (see the README).
 //!
-//! What the tests assert (each can fail): no run fails; smoothing never increases an RMS;
-//! alignment lowers every engine's ANEES and at least halves its errors; the ANIS stays
-//! within 10 % of 3 either way; and the cold start's ANEES is still above its bounds (if
-//! it ever falls inside, the explanation above is stale).
+//! What the tests assert (each can fail): no run fails; smoothing never increases an RMS
+//! (it does over 100 cold-start runs for the additive EKF's RTS: the README says why);
+//! the pad lowers every engine's ANEES and at least halves its velocity and attitude
+//! errors; the cold start's blocks are near consistent while the whole state is not and
+//! most of its steps are outside their bounds; the ANIS stays within 10 % of 3.
 
 use std::sync::OnceLock;
 

@@ -163,6 +163,8 @@ pub struct Scenario {
     /// The UKF's policy for a covariance that loses positive definiteness.
     pub cholesky_repair: CholeskyRepair,
     /// Also run the fixed-interval smoother (RTS; unscented RTS for the UKF) over the run.
+    /// It keeps every predict step in memory: ≈ 6.4 kB a step for the 16-state EKF, so an
+    /// hour at 100 Hz holds ≈ 2.3 GB.
     pub smoother: bool,
     /// The pre-launch wait on the pad (off by default: the paper's cold start).
     pub pad: PadAlignment,
