@@ -8,12 +8,14 @@
 //! The layers, in the direction data flows:
 //! - [`scalar`], [`dual`], [`autodiff`]: the generic scalar, dual numbers, Jacobian helpers;
 //! - [`model`], [`manifold`]: process / measurement models and state spaces with `⊞`/`⊟`;
-//! - [`engine`]: the filters and their numerical policy;
+//! - [`engine`]: the filters and their numerical policy; [`backend`]: the covariance algebra
+//!   they run on (nalgebra fixed-size by default, nalgebra dynamic, faer), one type parameter;
 //! - [`stats`]: NEES/NIS and χ² bounds; [`testing`]: the conformance suite for user models;
 //! - [`montecarlo`]: the parallel Monte Carlo harness and its ANEES / ANIS / RMS reducers.
 #![deny(missing_docs)]
 
 pub mod autodiff;
+pub mod backend;
 pub mod dual;
 pub mod engine;
 pub mod error;

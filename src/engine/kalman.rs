@@ -4,6 +4,7 @@ use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 use super::linearize::{process_noise, step_jacobians};
+use crate::backend::{Backend, NalgebraFixed};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
@@ -20,8 +21,19 @@ use crate::stats::chi2_quantile;
 ///   (`N` ambient, `D` tangent), `U`: the input size.
 /// - With `C = Euclidean`, `K = N` this is the classic EKF ([`Ekf`]); with `C = Sp`,
 ///   `K = D` it is the error-state EKF ([`Eskf`]).
+/// - `B`: the covariance-algebra [`Backend`], nalgebra fixed-size by default; pick another
+///   with [`Kalman::with_backend`].
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Kalman<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize> {
+pub struct Kalman<
+    P,
+    Sp,
+    C,
+    const N: usize,
+    const K: usize,
+    const D: usize,
+    const U: usize,
+    B = NalgebraFixed,
+> {
     propagator: P,
     space: Sp,
     chart: C,
@@ -34,15 +46,18 @@ pub struct Kalman<P, Sp, C, const N: usize, const K: usize, const D: usize, cons
     gate_cache: [f64; 16],
     /// What the smoother needs, when recording.
     history: Option<Vec<PredictRecord<N, K>>>,
+    /// The backend's scratch: not serialised, rebuilt on first use.
+    #[serde(skip)]
+    backend: B,
 }
 
 /// The extended Kalman filter on the ambient state (covariance `N×N`).
-pub type Ekf<P, Sp, const N: usize, const D: usize, const U: usize> =
-    Kalman<P, Sp, Euclidean, N, N, D, U>;
+pub type Ekf<P, Sp, const N: usize, const D: usize, const U: usize, B = NalgebraFixed> =
+    Kalman<P, Sp, Euclidean, N, N, D, U, B>;
 
 /// The error-state EKF (covariance `D×D` in the model's tangent space).
-pub type Eskf<P, Sp, const N: usize, const D: usize, const U: usize> =
-    Kalman<P, Sp, Sp, N, D, D, U>;
+pub type Eskf<P, Sp, const N: usize, const D: usize, const U: usize, B = NalgebraFixed> =
+    Kalman<P, Sp, Sp, N, D, D, U, B>;
 
 impl<P, Sp, const N: usize, const D: usize, const U: usize> Kalman<P, Sp, Euclidean, N, N, D, U>
 where
@@ -124,7 +139,35 @@ where
             config: KalmanConfig::default(),
             gate_cache: [0.0; 16],
             history: None,
+            backend: NalgebraFixed,
         })
+    }
+}
+
+impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize, B>
+    Kalman<P, Sp, C, N, K, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    C: StateSpace<N, K>,
+    B: Backend,
+{
+    /// The same filter (state, covariance, policy, recorded history) with its covariance
+    /// algebra on another [`Backend`].
+    pub fn with_backend<B2: Backend>(self, backend: B2) -> Kalman<P, Sp, C, N, K, D, U, B2> {
+        Kalman {
+            propagator: self.propagator,
+            space: self.space,
+            chart: self.chart,
+            x: self.x,
+            p: self.p,
+            t: self.t,
+            noise: self.noise,
+            config: self.config,
+            gate_cache: self.gate_cache,
+            history: self.history,
+            backend,
+        }
     }
 
     /// The same filter with another numerical policy.
@@ -173,12 +216,13 @@ where
     }
 }
 
-impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize> Filter<N, D, U>
-    for Kalman<P, Sp, C, N, K, D, U>
+impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize, B> Filter<N, D, U>
+    for Kalman<P, Sp, C, N, K, D, U, B>
 where
     P: Propagator<N, U>,
     Sp: StateSpace<N, D>,
     C: StateSpace<N, K>,
+    B: Backend,
 {
     fn time(&self) -> f64 {
         self.t
@@ -195,8 +239,7 @@ where
         let mut x = self.propagator.propagate(&self.x, u, self.t, dt);
         let (phi, g) = step_jacobians(&self.propagator, &self.chart, &self.x, u, self.t, dt);
         let q = process_noise(&self.noise, &self.space, &self.chart, &self.x, &g, dt);
-        let mut p = phi * self.p * phi.transpose() + q;
-        p = (p + p.transpose()) * 0.5;
+        let p = self.backend.propagate(&phi, &self.p, &q);
         check_finite("predicted state", x.iter())?;
         check_finite("predicted covariance", p.iter())?;
         if self.config.normalization == Normalization::Always {
@@ -233,13 +276,13 @@ where
         check_finite("predicted measurement", zhat.iter())?;
         let nu = model.residual(z, &zhat);
         check_finite("innovation", nu.iter())?;
-        let ph = self.p * h.transpose();
-        let s = h * ph + r;
-        let s = (s + s.transpose()) * 0.5;
-        let chol = s.cholesky().ok_or(FilterError::NotPositiveDefinite {
-            which: "innovation covariance S",
-        })?;
-        let nis = nu.dot(&chol.solve(&nu));
+        let (ph, s) = self.backend.innovation(&h, &self.p, &r);
+        let (nis, gain) =
+            self.backend
+                .gain(&s, &ph, &nu)
+                .ok_or(FilterError::NotPositiveDefinite {
+                    which: "innovation covariance S",
+                })?;
         let mut record = Innovation {
             t: self.t,
             residual: nu,
@@ -253,15 +296,11 @@ where
                 return Ok(record);
             }
         }
-        let gain: SMatrix<f64, K, M> = chol.solve(&ph.transpose()).transpose();
         let dx = gain * nu;
         let mut x = self.chart.plus(&self.x, &dx);
         let mut p = match self.config.update {
-            CovarianceUpdate::Joseph => {
-                let ikh = SMatrix::<f64, K, K>::identity() - gain * h;
-                ikh * self.p * ikh.transpose() + gain * r * gain.transpose()
-            }
-            CovarianceUpdate::Standard => self.p - gain * ph.transpose(),
+            CovarianceUpdate::Joseph => self.backend.joseph(&gain, &h, &self.p, &r),
+            CovarianceUpdate::Standard => self.backend.standard(&gain, &ph, &self.p),
         };
         if !C::EUCLIDEAN && self.config.reset_covariance {
             // The error is now measured from x⁺ = x̂ ⊞ δ̂: J = ∂[(x̂ ⊞ (δ̂ + ε)) ⊟ x⁺]/∂ε.
@@ -270,7 +309,7 @@ where
                 let moved = self.chart.plus(&base, &(lift::<Dual<K>, K>(&dx) + e));
                 self.chart.minus(&moved, &lift::<Dual<K>, N>(&x))
             });
-            p = reset * p * reset.transpose();
+            p = self.backend.sandwich(&reset, &p);
         }
         p = (p + p.transpose()) * 0.5;
         check_finite("updated state", x.iter())?;
@@ -293,12 +332,13 @@ where
     }
 }
 
-impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize> Smoother<N, D>
-    for Kalman<P, Sp, C, N, K, D, U>
+impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize, B> Smoother<N, D>
+    for Kalman<P, Sp, C, N, K, D, U, B>
 where
     P: Propagator<N, U>,
     Sp: StateSpace<N, D>,
     C: StateSpace<N, K>,
+    B: Backend,
 {
     fn record_history(&mut self, on: bool) {
         self.history = on.then(Vec::new);

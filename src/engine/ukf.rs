@@ -12,6 +12,7 @@ use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 use super::linearize::{input_jacobian_in_chart, process_noise};
+use crate::backend::{symmetrize, Backend, NalgebraFixed};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
@@ -142,8 +143,11 @@ pub struct UkfConfig {
 }
 
 /// The unscented Kalman filter on the model's state space `Sp` (`N` ambient, `D` tangent).
+///
+/// `B` is the covariance-algebra [`Backend`] (sigma-point square root, covariance sums,
+/// gain), nalgebra fixed-size by default; pick another with [`Ukf::with_backend`].
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Ukf<P, Sp, const N: usize, const D: usize, const U: usize> {
+pub struct Ukf<P, Sp, const N: usize, const D: usize, const U: usize, B = NalgebraFixed> {
     propagator: P,
     space: Sp,
     x: SVector<f64, N>,
@@ -161,9 +165,58 @@ pub struct Ukf<P, Sp, const N: usize, const D: usize, const U: usize> {
     /// The tangent offsets the sigma points were drawn at (scratch).
     #[serde(skip)]
     offsets: Vec<SVector<f64, D>>,
+    /// Predicted measurements and their deviations, one buffer per measurement size
+    /// (scratch).
+    #[serde(skip)]
+    measurements: MeasurementScratch,
     repairs: u64,
     /// What the smoother needs, when recording.
     history: Option<Vec<PredictRecord<N, D>>>,
+    /// The backend's scratch: not serialised, rebuilt on first use.
+    #[serde(skip)]
+    backend: B,
+}
+
+/// Per-measurement-size scratch of the UKF update: `(ẑᵢ, ẑᵢ ⊟ z̄)` buffers for each `M`
+/// seen, kept so that the update allocates nothing after the first one of each size.
+/// Cloning gives an empty scratch.
+#[derive(Default)]
+struct MeasurementScratch(Vec<Box<dyn std::any::Any + Send + Sync>>);
+
+/// The buffers for one measurement size.
+type MeasurementBuffers<const M: usize> = (Vec<SVector<f64, M>>, Vec<SVector<f64, M>>);
+
+impl MeasurementScratch {
+    /// The buffers for size `M`, each of length `n`.
+    fn get<const M: usize>(&mut self, n: usize) -> &mut MeasurementBuffers<M> {
+        let pos = self
+            .0
+            .iter()
+            .position(|b| b.is::<MeasurementBuffers<M>>())
+            .unwrap_or_else(|| {
+                let fresh: MeasurementBuffers<M> = (Vec::new(), Vec::new());
+                self.0.push(Box::new(fresh));
+                self.0.len() - 1
+            });
+        let bufs = self.0[pos]
+            .downcast_mut::<MeasurementBuffers<M>>()
+            .expect("found by type");
+        bufs.0.resize(n, SVector::zeros());
+        bufs.1.resize(n, SVector::zeros());
+        bufs
+    }
+}
+
+impl Clone for MeasurementScratch {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl std::fmt::Debug for MeasurementScratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "MeasurementScratch({} sizes)", self.0.len())
+    }
 }
 
 impl<P, Sp, const N: usize, const D: usize, const U: usize> Ukf<P, Sp, N, D, U>
@@ -199,12 +252,43 @@ where
             points: Vec::new(),
             deviations: Vec::new(),
             offsets: Vec::new(),
+            measurements: MeasurementScratch::default(),
             repairs: 0,
             history: None,
+            backend: NalgebraFixed,
         };
-        ukf.factor(&p0)?;
+        Self::factor(&mut ukf.backend, ukf.config.repair, &p0)?;
         ukf.set_weights()?;
         Ok(ukf)
+    }
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Ukf<P, Sp, N, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    B: Backend,
+{
+    /// The same filter (state, covariance, policy, recorded history) with its covariance
+    /// algebra on another [`Backend`].
+    pub fn with_backend<B2: Backend>(self, backend: B2) -> Ukf<P, Sp, N, D, U, B2> {
+        Ukf {
+            propagator: self.propagator,
+            space: self.space,
+            x: self.x,
+            p: self.p,
+            t: self.t,
+            noise: self.noise,
+            config: self.config,
+            weights: self.weights,
+            points: self.points,
+            deviations: self.deviations,
+            offsets: self.offsets,
+            measurements: MeasurementScratch::default(),
+            repairs: self.repairs,
+            history: self.history,
+            backend,
+        }
     }
 
     /// The same filter with another policy.
@@ -243,12 +327,16 @@ where
 
     /// The lower Cholesky factor of `p`, repaired per policy. Returns the factor and
     /// whether a repair was needed.
-    fn factor(&self, p: &SMatrix<f64, D, D>) -> Result<(SMatrix<f64, D, D>, bool)> {
-        let sym = (p + p.transpose()) * 0.5;
-        if let Some(c) = sym.cholesky() {
-            return Ok((c.l(), false));
+    fn factor(
+        backend: &mut B,
+        repair: CholeskyRepair,
+        p: &SMatrix<f64, D, D>,
+    ) -> Result<(SMatrix<f64, D, D>, bool)> {
+        let sym = symmetrize(p);
+        if let Some(l) = backend.cholesky_lower(&sym) {
+            return Ok((l, false));
         }
-        let CholeskyRepair::Jitter { max_tries } = self.config.repair else {
+        let CholeskyRepair::Jitter { max_tries } = repair else {
             return Err(FilterError::NotPositiveDefinite {
                 which: "state covariance P",
             });
@@ -257,8 +345,9 @@ where
         let level = (sym.trace() / D as f64).abs().max(f64::MIN_POSITIVE);
         let mut eps = 1e-12;
         for _ in 0..max_tries {
-            if let Some(c) = (sym + SMatrix::<f64, D, D>::identity() * (eps * level)).cholesky() {
-                return Ok((c.l(), true));
+            let jittered = sym + SMatrix::<f64, D, D>::identity() * (eps * level);
+            if let Some(l) = backend.cholesky_lower(&jittered) {
+                return Ok((l, true));
             }
             eps *= 100.0;
         }
@@ -267,12 +356,12 @@ where
         let mut eig = nalgebra::DMatrix::from_column_slice(D, D, sym.as_slice()).symmetric_eigen();
         eig.eigenvalues.apply(|v| *v = v.max(1e-12 * level));
         let clamped = SMatrix::<f64, D, D>::from_column_slice(eig.recompose().as_slice());
-        let c = ((clamped + clamped.transpose()) * 0.5).cholesky().ok_or(
+        let l = backend.cholesky_lower(&symmetrize(&clamped)).ok_or(
             FilterError::NotPositiveDefinite {
                 which: "state covariance P (after eigenvalue clamping)",
             },
         )?;
-        Ok((c.l(), true))
+        Ok((l, true))
     }
 
     /// Fills `self.points` with sigma points of `(x, P)`; returns whether P was repaired.
@@ -281,7 +370,7 @@ where
             // Scratch is not serialised: rebuild it after a checkpoint is restored.
             self.set_weights()?;
         }
-        let (l, repaired) = self.factor(p)?;
+        let (l, repaired) = Self::factor(&mut self.backend, self.config.repair, p)?;
         let w = self
             .weights
             .as_ref()
@@ -325,10 +414,12 @@ where
     }
 }
 
-impl<P, Sp, const N: usize, const D: usize, const U: usize> Filter<N, D, U> for Ukf<P, Sp, N, D, U>
+impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Filter<N, D, U>
+    for Ukf<P, Sp, N, D, U, B>
 where
     P: Propagator<N, U>,
     Sp: StateSpace<N, D>,
+    B: Backend,
 {
     fn time(&self) -> f64 {
         self.t
@@ -352,16 +443,19 @@ where
             .weights
             .as_ref()
             .expect("weights are set at construction");
-        let mut p = SMatrix::<f64, D, D>::zeros();
-        let mut cross = SMatrix::<f64, D, D>::zeros();
-        for ((dev, off), wc) in self.deviations.iter().zip(&self.offsets).zip(&w.cov) {
-            p += dev * dev.transpose() * *wc;
-            cross += off * dev.transpose() * *wc;
-        }
+        let mut p = self
+            .backend
+            .weighted_outer(&self.deviations, &self.deviations, &w.cov);
+        let cross = if self.history.is_some() {
+            self.backend
+                .weighted_outer(&self.offsets, &self.deviations, &w.cov)
+        } else {
+            SMatrix::zeros()
+        };
         let g: SMatrix<f64, D, U> =
             input_jacobian_in_chart(&self.propagator, &self.space, &x0, u, self.t, dt);
         p += process_noise(&self.noise, &self.space, &self.space, &x0, &g, dt);
-        p = (p + p.transpose()) * 0.5;
+        p = symmetrize(&p);
         check_finite("predicted state", x.iter())?;
         check_finite("predicted covariance", p.iter())?;
         if self.config.kalman.normalization == Normalization::Always {
@@ -396,37 +490,35 @@ where
         let repaired = self.draw(&x0, &p0)?;
         let w = self
             .weights
-            .clone()
+            .as_ref()
             .expect("weights are set at construction");
         // Predicted measurements, averaged through the residual (angle-safe).
         let z_ref = model.measure(&x0);
         check_finite("predicted measurement", z_ref.iter())?;
-        let mut zs: Vec<SVector<f64, M>> = Vec::with_capacity(self.points.len());
+        let (zs, zdev) = self.measurements.get::<M>(self.points.len());
         let mut zbar_offset = SVector::<f64, M>::zeros();
-        for (pt, wm) in self.points.iter().zip(&w.mean) {
-            let zi = model.measure(pt);
-            zbar_offset += model.residual(&zi, &z_ref) * *wm;
-            zs.push(zi);
+        for ((pt, wm), zi) in self.points.iter().zip(&w.mean).zip(zs.iter_mut()) {
+            *zi = model.measure(pt);
+            zbar_offset += model.residual(zi, &z_ref) * *wm;
         }
-        let mut s = r;
-        let mut pxz = SMatrix::<f64, D, M>::zeros();
-        let mut zdev = Vec::with_capacity(zs.len());
-        for zi in &zs {
-            zdev.push(model.residual(zi, &z_ref) - zbar_offset);
+        for (dz, zi) in zdev.iter_mut().zip(zs.iter()) {
+            *dz = model.residual(zi, &z_ref) - zbar_offset;
         }
-        for ((pt, dz), wc) in self.points.iter().zip(&zdev).zip(&w.cov) {
-            let dx = self.space.minus(pt, &x0);
-            s += dz * dz.transpose() * *wc;
-            pxz += dx * dz.transpose() * *wc;
+        // State deviations χᵢ ⊟ x̄ (into the predict's deviation buffer, unused here).
+        for (dx, pt) in self.deviations.iter_mut().zip(&self.points) {
+            *dx = self.space.minus(pt, &x0);
         }
-        let s = (s + s.transpose()) * 0.5;
+        let s = symmetrize(&(r + self.backend.weighted_outer(zdev, zdev, &w.cov)));
+        let pxz: SMatrix<f64, D, M> = self.backend.weighted_outer(&self.deviations, zdev, &w.cov);
         // ν = z ⊟ ẑ with ẑ = z_ref + offset.
         let nu = model.residual(z, &z_ref) - zbar_offset;
         check_finite("innovation", nu.iter())?;
-        let chol = s.cholesky().ok_or(FilterError::NotPositiveDefinite {
-            which: "innovation covariance S",
-        })?;
-        let nis = nu.dot(&chol.solve(&nu));
+        let (nis, gain) =
+            self.backend
+                .gain(&s, &pxz, &nu)
+                .ok_or(FilterError::NotPositiveDefinite {
+                    which: "innovation covariance S",
+                })?;
         let mut record = Innovation {
             t: self.t,
             residual: nu,
@@ -440,10 +532,9 @@ where
                 return Ok(record);
             }
         }
-        let gain: SMatrix<f64, D, M> = chol.solve(&pxz.transpose()).transpose();
         let dx = gain * nu;
         let mut x = self.space.plus(&x0, &dx);
-        let mut p = p0 - gain * s * gain.transpose();
+        let mut p = self.backend.downdate(&p0, &gain, &s);
         if !Sp::EUCLIDEAN && self.config.kalman.reset_covariance {
             let (_, reset) = jacobian(&SVector::<f64, D>::zeros(), |e| {
                 let moved = self
@@ -451,9 +542,9 @@ where
                     .plus(&lift::<Dual<D>, N>(&x0), &(lift::<Dual<D>, D>(&dx) + e));
                 self.space.minus(&moved, &lift::<Dual<D>, N>(&x))
             });
-            p = reset * p * reset.transpose();
+            p = self.backend.sandwich(&reset, &p);
         }
-        p = (p + p.transpose()) * 0.5;
+        p = symmetrize(&p);
         check_finite("updated state", x.iter())?;
         check_finite("updated covariance", p.iter())?;
         if self.config.kalman.normalization != Normalization::Never {
@@ -474,10 +565,12 @@ where
     }
 }
 
-impl<P, Sp, const N: usize, const D: usize, const U: usize> Smoother<N, D> for Ukf<P, Sp, N, D, U>
+impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Smoother<N, D>
+    for Ukf<P, Sp, N, D, U, B>
 where
     P: Propagator<N, U>,
     Sp: StateSpace<N, D>,
+    B: Backend,
 {
     fn record_history(&mut self, on: bool) {
         self.history = on.then(Vec::new);

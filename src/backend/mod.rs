@@ -1,0 +1,150 @@
+//! Covariance-algebra backends: the matrix kernels of the engines, chosen by one type
+//! parameter.
+//!
+//! The engines keep their state and covariance as fixed-size nalgebra matrices
+//! (`SMatrix`, the public API) and hand every O(K³) or O(K²M) piece of matrix work —
+//! covariance propagation `ΦPΦᵀ + Q`, the innovation covariance `HPHᵀ + R` and `PHᵀ`,
+//! the Cholesky factor and solve for the gain and the NIS, the Joseph update, the
+//! error-state reset `JPJᵀ`, the sigma-point square root and the sigma-point
+//! covariance sums — to a [`Backend`]:
+//!
+//! - [`NalgebraFixed`] (the default): nalgebra's fixed-size products on the stack. No heap,
+//!   no scratch; the fastest for the small states of navigation filters.
+//! - [`NalgebraDynamic`]: the same algebra on `DMatrix` workspaces owned by the backend
+//!   (copied in and out), i.e. nalgebra's `gemm` (matrixmultiply) for large states.
+//! - [`Faer`] (cargo feature `faer`, on by default): faer's `matmul` and in-place Cholesky,
+//!   always `Par::Seq`, reading the engine's matrices in place through `MatRef` views and
+//!   writing into preallocated scratch; no allocation after the first step.
+//!
+//! A backend owns only scratch: it is not serialised (a restored filter rebuilds it on
+//! first use), and cloning a filter clones an empty or equivalent workspace. Results agree
+//! across backends to round-off (`tests/backends.rs`).
+//!
+//! ```
+//! use fusekit::backend::NalgebraDynamic;
+//! use fusekit::{Continuous, Euclidean, Filter, Kalman, ProcessModel, ProcessNoise, Scalar};
+//! use nalgebra::{SMatrix, SVector};
+//!
+//! struct Drift;
+//! impl ProcessModel<2, 1> for Drift {
+//!     fn derivative<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>, _t: f64) -> SVector<S, 2> {
+//!         SVector::<S, 2>::new(x[1], u[0])
+//!     }
+//! }
+//! let ekf = Kalman::ekf(
+//!     Continuous::new(Drift),
+//!     Euclidean,
+//!     SVector::<f64, 2>::zeros(),
+//!     SMatrix::<f64, 2, 2>::identity(),
+//!     ProcessNoise::from_inputs(SMatrix::<f64, 1, 1>::new(0.1)),
+//!     0.0,
+//! )
+//! .unwrap();
+//! // The same filter, its covariance algebra on DMatrix workspaces.
+//! let mut ekf = ekf.with_backend(NalgebraDynamic::default());
+//! ekf.predict(&SVector::<f64, 1>::new(1.0), 0.1).unwrap();
+//! assert!(ekf.covariance()[(0, 0)] > 1.0);
+//! ```
+
+mod dense;
+#[cfg(feature = "faer")]
+mod faer;
+mod nalgebra_fixed;
+
+pub use dense::NalgebraDynamic;
+#[cfg(feature = "faer")]
+pub use faer::Faer;
+pub use nalgebra_fixed::NalgebraFixed;
+
+use nalgebra::{SMatrix, SVector};
+
+/// The covariance kernels the engines need. `K` is the size of the engine's covariance,
+/// `M` a measurement size, `L` a second dimension of sigma-point sums.
+///
+/// Every method takes `&mut self` so that a backend can keep preallocated workspaces;
+/// none may fail except the two factorisations, which return `None` when the matrix is
+/// not (numerically) positive definite.
+pub trait Backend: Clone + std::fmt::Debug + Default + Send + Sync + 'static {
+    /// A short name for tables and messages.
+    const NAME: &'static str;
+
+    /// `Φ P Φᵀ + Q`, symmetrised as `(A + Aᵀ)/2`.
+    fn propagate<const K: usize>(
+        &mut self,
+        phi: &SMatrix<f64, K, K>,
+        p: &SMatrix<f64, K, K>,
+        q: &SMatrix<f64, K, K>,
+    ) -> SMatrix<f64, K, K>;
+
+    /// `(P Hᵀ, S)` with `S = H P Hᵀ + R` symmetrised.
+    fn innovation<const K: usize, const M: usize>(
+        &mut self,
+        h: &SMatrix<f64, M, K>,
+        p: &SMatrix<f64, K, K>,
+        r: &SMatrix<f64, M, M>,
+    ) -> (SMatrix<f64, K, M>, SMatrix<f64, M, M>);
+
+    /// Factors `S` (Cholesky) and returns `(νᵀ S⁻¹ ν, C S⁻¹)` for the cross-covariance
+    /// `C` (`PHᵀ` for the Kalman engines, `P_xz` for the UKF): the NIS and the gain.
+    /// `None` when `S` is not positive definite.
+    fn gain<const K: usize, const M: usize>(
+        &mut self,
+        s: &SMatrix<f64, M, M>,
+        cross: &SMatrix<f64, K, M>,
+        nu: &SVector<f64, M>,
+    ) -> Option<(f64, SMatrix<f64, K, M>)>;
+
+    /// The Joseph form `(I − WH) P (I − WH)ᵀ + W R Wᵀ` for gain `W` (not symmetrised).
+    fn joseph<const K: usize, const M: usize>(
+        &mut self,
+        gain: &SMatrix<f64, K, M>,
+        h: &SMatrix<f64, M, K>,
+        p: &SMatrix<f64, K, K>,
+        r: &SMatrix<f64, M, M>,
+    ) -> SMatrix<f64, K, K>;
+
+    /// The standard form `P − W (P Hᵀ)ᵀ` (not symmetrised).
+    fn standard<const K: usize, const M: usize>(
+        &mut self,
+        gain: &SMatrix<f64, K, M>,
+        ph: &SMatrix<f64, K, M>,
+        p: &SMatrix<f64, K, K>,
+    ) -> SMatrix<f64, K, K>;
+
+    /// `P − W S Wᵀ` (the UKF's covariance update, not symmetrised).
+    fn downdate<const K: usize, const M: usize>(
+        &mut self,
+        p: &SMatrix<f64, K, K>,
+        gain: &SMatrix<f64, K, M>,
+        s: &SMatrix<f64, M, M>,
+    ) -> SMatrix<f64, K, K>;
+
+    /// `J P Jᵀ` (the error-state reset).
+    fn sandwich<const K: usize>(
+        &mut self,
+        j: &SMatrix<f64, K, K>,
+        p: &SMatrix<f64, K, K>,
+    ) -> SMatrix<f64, K, K>;
+
+    /// The lower Cholesky factor `L` (`LLᵀ = P`) of a symmetric `P` (the sigma-point square
+    /// root), or `None` when `P` is not positive definite.
+    fn cholesky_lower<const K: usize>(
+        &mut self,
+        p: &SMatrix<f64, K, K>,
+    ) -> Option<SMatrix<f64, K, K>>;
+
+    /// `Σᵢ wᵢ aᵢ bᵢᵀ` (sigma-point covariances and cross-covariances). The three slices
+    /// have the same length.
+    fn weighted_outer<const K: usize, const L: usize>(
+        &mut self,
+        a: &[SVector<f64, K>],
+        b: &[SVector<f64, L>],
+        w: &[f64],
+    ) -> SMatrix<f64, K, L>;
+}
+
+/// `(A + Aᵀ)/2`.
+#[inline]
+pub(crate) fn symmetrize<const K: usize>(a: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+    (a + a.transpose()) * 0.5
+}
