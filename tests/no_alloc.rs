@@ -1,0 +1,125 @@
+//! The hot loop of a filter step allocates nothing on the fixed-size backend: a counting
+//! global allocator around predict + update loops of the EKF, the error-state EKF and the
+//! UKF on the 16-state INS with GPS.
+//!
+//! One test in this file, and only the test's own thread is counted (a thread-local flag),
+//! so the harness's threads cannot disturb the count.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use fusekit::engine::Ukf;
+use fusekit::manifold::chart_jacobian;
+use fusekit::{Continuous, Euclidean, Filter};
+use fusekit_models::ins::{Ins, InsSpace, NE, NU, NX, NZ};
+use fusekit_models::rocket::Rocket;
+use fusekit_models::scenario::{imu_input, EngineKind, InsFilter, Rd08Case, Scenario};
+use nalgebra::{SMatrix, SVector};
+
+struct Counting;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+fn note() {
+    // `try_with`: the allocator may run while thread-locals are torn down.
+    let _ = COUNTING.try_with(|on| {
+        if on.get() {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        }
+    });
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn allocations(f: impl FnOnce()) -> u64 {
+    COUNT.with(|c| c.set(0));
+    COUNTING.with(|on| on.set(true));
+    f();
+    COUNTING.with(|on| on.set(false));
+    COUNT.with(|c| c.get())
+}
+
+/// 1 s of the flight (100 IMU steps, the GPS fixes in it): predict + update, as
+/// `run_filter` does but without recording.
+fn fly<F: Filter<NX, NE, NU>>(filter: &mut F, case: &Rd08Case, gps: &fusekit_models::ins::Gps) {
+    let imu = &case.log.imu[..101];
+    let mut next_fix = case.log.gps.partition_point(|f| f.t <= filter.time());
+    for pair in imu.windows(2) {
+        let u = imu_input(&pair[0], &pair[1]);
+        while next_fix < case.log.gps.len() && case.log.gps[next_fix].t <= pair[1].t + 1e-9 {
+            let fix = &case.log.gps[next_fix];
+            next_fix += 1;
+            filter.predict_to(&u, fix.t.max(filter.time())).unwrap();
+            let z = SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h);
+            assert!(filter.update(gps, &z).unwrap().accepted);
+        }
+        filter.predict_to(&u, pair[1].t).unwrap();
+    }
+}
+
+#[test]
+fn filter_steps_allocate_nothing_on_the_fixed_backend() {
+    let scenario = Scenario {
+        duration_s: 3.0,
+        ..Scenario::default()
+    };
+    let case = scenario.sense(scenario.fly(&Rocket::rd08().unwrap()).unwrap()).unwrap();
+    let gps = scenario.gps_model();
+    let x0 = scenario.initial_estimate(&case.truth[0]);
+    let t0 = case.log.imu[0].t;
+    assert!(case.log.gps.iter().filter(|f| f.t <= case.log.imu[100].t).count() >= 5);
+
+    for engine in [EngineKind::Ekf, EngineKind::Eskf] {
+        let mut filter = Scenario {
+            engine,
+            ..scenario.clone()
+        }
+        .build_filter_at(x0, t0)
+        .unwrap();
+        let n = match &mut filter {
+            InsFilter::Ekf(f) => allocations(|| fly(f, &case, &gps)),
+            InsFilter::Eskf(f) => allocations(|| fly(f, &case, &gps)),
+        };
+        assert_eq!(n, 0, "{engine:?}: {n} allocations in 1 s of flight");
+    }
+
+    let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &InsSpace::default(), &x0);
+    let mut ukf = Ukf::new(
+        Continuous::new(Ins),
+        InsSpace::default(),
+        x0,
+        j * scenario.p0_ambient() * j.transpose(),
+        scenario.process_noise(),
+        t0,
+    )
+    .unwrap();
+    // The first update sizes the per-measurement scratch; from then on nothing allocates.
+    let fix = &case.log.gps[0];
+    ukf.update(&gps, &SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h))
+        .unwrap();
+    let n = allocations(|| fly(&mut ukf, &case, &gps));
+    assert_eq!(n, 0, "UKF: {n} allocations in 1 s of flight");
+}
