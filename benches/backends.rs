@@ -1,1 +1,319 @@
-fn main() {}
+//! Backends side by side, in one run (`cargo bench --bench backends`):
+//!
+//! - `kernel_16`: the bare covariance kernels at n = 16, m = 3 — predict `ΦPΦᵀ + Q` and
+//!   the Joseph update — on each backend;
+//! - `ins_step`: one IMU step (predict: RK4, autodiff Φ and G, Q, covariance) and one GPS
+//!   update of the EKF, the error-state EKF and the UKF on the 16-state INS of
+//!   `fusekit-models`, per backend;
+//! - `rd08_flight`: a whole RD-08 flight (the default scenario, 100 Hz IMU, 10 Hz GPS)
+//!   filtered by the EKF and by the UKF, single-threaded, estimates recorded as
+//!   `run_filter` does;
+//! - `sweep_kernel/{predict,joseph}` and `sweep_ekf/{predict,update}`: the same at
+//!   n = 6 … 512 on the coupled-oscillator model ([`fusekit::synthetic`]), per backend.
+//!
+//! Everything runs on a thread with a 1 GiB stack: the engines keep their matrices as
+//! fixed-size `SMatrix` values, 2 MiB each at n = 512.
+//! Quick run: `cargo bench --bench backends -- --warm-up-time 1 --measurement-time 3`.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{BatchSize, BenchmarkId, Criterion};
+use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
+use fusekit::engine::Ukf;
+use fusekit::manifold::chart_jacobian;
+use fusekit::synthetic::{AnglesOf3, CoupledOscillators};
+use fusekit::{Continuous, Euclidean, Filter, Kalman, ProcessNoise};
+use fusekit_models::ins::{Ins, InsSpace, NE, NX};
+use fusekit_models::rocket::Rocket;
+use fusekit_models::scenario::{imu_input, run_filter, InsFilter, Rd08Case, Scenario};
+use nalgebra::{SMatrix, SVector};
+
+/// A well-conditioned SPD matrix and a Φ close to identity, reproducible.
+fn test_matrices<const K: usize>() -> (SMatrix<f64, K, K>, SMatrix<f64, K, K>, SMatrix<f64, K, K>) {
+    let a = SMatrix::<f64, K, K>::from_fn(|r, c| ((r * 7 + c * 13) % 17) as f64 / 17.0 - 0.5);
+    let p = a * a.transpose() / K as f64 + SMatrix::identity();
+    let phi = SMatrix::<f64, K, K>::identity() + a * 0.01;
+    let q = SMatrix::<f64, K, K>::identity() * 1e-4;
+    (phi, p, q)
+}
+
+fn kernels<B: Backend, const K: usize>(c: &mut Criterion, group: &str, backend: B) {
+    let (phi, p, q) = test_matrices::<K>();
+    let h = SMatrix::<f64, 3, K>::from_fn(|r, c| if c == 2 * r { 1.0 } else { 0.0 });
+    let r = SMatrix::<f64, 3, 3>::identity() * 0.1;
+    let mut b = backend;
+    let (ph, s) = b.innovation(&h, &p, &r);
+    let nu = SVector::<f64, 3>::new(0.1, -0.2, 0.05);
+    let (_, gain) = b.gain(&s, &ph, &nu).unwrap();
+    let mut g = c.benchmark_group(format!("{group}/predict"));
+    g.bench_function(BenchmarkId::new(B::NAME, K), |bch| {
+        bch.iter(|| b.propagate(black_box(&phi), black_box(&p), black_box(&q)))
+    });
+    g.finish();
+    let mut g = c.benchmark_group(format!("{group}/joseph"));
+    g.bench_function(BenchmarkId::new(B::NAME, K), |bch| {
+        bch.iter(|| b.joseph(black_box(&gain), black_box(&h), black_box(&p), black_box(&r)))
+    });
+    g.finish();
+}
+
+fn kernel_16(c: &mut Criterion) {
+    kernels::<_, 16>(c, "kernel_16", NalgebraFixed);
+    kernels::<_, 16>(c, "kernel_16", NalgebraDynamic::default());
+    kernels::<_, 16>(c, "kernel_16", Faer::default());
+}
+
+/// The RD-08 case and the INS filters' inputs.
+struct Ins16 {
+    scenario: Scenario,
+    case: Rd08Case,
+}
+
+impl Ins16 {
+    fn new() -> Self {
+        let scenario = Scenario::default();
+        let case = scenario
+            .sense(scenario.fly(&Rocket::rd08().unwrap()).unwrap())
+            .unwrap();
+        Self { scenario, case }
+    }
+
+    /// The filters after 10 s of flight (a realistic covariance), and the next IMU input
+    /// and GPS fix.
+    fn warmed(&self) -> (InsFilter, SVector<f64, 6>, SVector<f64, 3>) {
+        let imu = &self.case.log.imu;
+        let x0 = self.scenario.initial_estimate(&self.case.truth[0]);
+        let mut f = self.scenario.build_filter_at(x0, imu[0].t).unwrap();
+        let k = 1000;
+        let gps = self.scenario.gps_model();
+        run_filter(&mut f, imu, Some(&self.case.log.gps), &gps, imu[k].t).unwrap();
+        let u = imu_input(&imu[k], &imu[k + 1]);
+        let fix = self.case.log.gps.iter().find(|g| g.t > imu[k].t).unwrap();
+        (f, u, SVector::<f64, 3>::new(fix.lat, fix.lon, fix.h))
+    }
+
+    fn ukf(&self) -> Ukf<Continuous<Ins>, InsSpace, NX, NE, 6> {
+        let x0 = self.scenario.initial_estimate(&self.case.truth[0]);
+        let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &InsSpace::default(), &x0);
+        Ukf::new(
+            Continuous::new(Ins),
+            InsSpace::default(),
+            x0,
+            j * self.scenario.p0_ambient() * j.transpose(),
+            self.scenario.process_noise(),
+            self.case.log.imu[0].t,
+        )
+        .unwrap()
+    }
+}
+
+/// Times one predict and one update of `filter` (a fresh clone each iteration).
+fn step<F: Filter<NX, NE, 6> + Clone>(
+    c: &mut Criterion,
+    engine: &str,
+    backend: &str,
+    filter: &F,
+    u: &SVector<f64, 6>,
+    z: &SVector<f64, 3>,
+    gps: &fusekit_models::ins::Gps,
+) {
+    let mut g = c.benchmark_group(format!("ins_step/{engine}"));
+    g.bench_function(BenchmarkId::new("predict", backend), |b| {
+        b.iter_batched_ref(
+            || filter.clone(),
+            |f| f.predict(black_box(u), 0.01).unwrap(),
+            BatchSize::SmallInput,
+        )
+    });
+    g.bench_function(BenchmarkId::new("update", backend), |b| {
+        b.iter_batched_ref(
+            || filter.clone(),
+            |f| f.update(gps, black_box(z)).unwrap(),
+            BatchSize::SmallInput,
+        )
+    });
+    g.finish();
+}
+
+fn ins_engines<B: Backend>(c: &mut Criterion, ins: &Ins16, backend: B) {
+    let gps = ins.scenario.gps_model();
+    for engine in [fusekit_models::scenario::EngineKind::Ekf, fusekit_models::scenario::EngineKind::Eskf] {
+        let scenario = Scenario {
+            engine,
+            ..ins.scenario.clone()
+        };
+        let ins = Ins16 {
+            scenario,
+            case: ins.case.clone(),
+        };
+        let (f, u, z) = ins.warmed();
+        match f {
+            InsFilter::Ekf(f) => step(c, "ekf", B::NAME, &f.with_backend(backend.clone()), &u, &z, &gps),
+            InsFilter::Eskf(f) => step(c, "eskf", B::NAME, &f.with_backend(backend.clone()), &u, &z, &gps),
+        }
+    }
+    let (_, u, z) = ins.warmed();
+    let mut ukf = ins.ukf().with_backend(backend);
+    let imu = &ins.case.log.imu;
+    run_filter(&mut ukf, imu, Some(&ins.case.log.gps), &gps, imu[1000].t).unwrap();
+    step(c, "ukf", B::NAME, &ukf, &u, &z, &gps);
+}
+
+/// The pieces of one EKF predict on the INS, timed alone (criterion stands in for a
+/// profiler): the model in f64 and in `Dual<16>`, the two autodiff Jacobians (Φ through the
+/// Euler map, G through the input), the RK4 step, `Q = G W Gᵀ` and the covariance kernel.
+fn ins_predict_pieces(c: &mut Criterion, ins: &Ins16) {
+    use fusekit::autodiff::{jacobian, seed};
+    use fusekit::model::{euler_step, rk4_step};
+    use fusekit::scalar::lift;
+    use fusekit::{Dual, ProcessModel};
+    let (f, u, _) = ins.warmed();
+    let x = f.estimate();
+    let InsFilter::Ekf(ekf) = &f else {
+        unreachable!("the default engine is the EKF")
+    };
+    let p = *ekf.chart_covariance();
+    let w = ins.scenario.process_noise().input.unwrap();
+    let (t, dt) = (f.time(), 0.01);
+    let mut g = c.benchmark_group("ins_predict_pieces");
+    g.bench_function("derivative_f64", |b| {
+        b.iter(|| Ins.derivative(black_box(&x), black_box(&u), t))
+    });
+    let xd = seed(&x);
+    let ud = lift::<Dual<16>, 6>(&u);
+    g.bench_function("derivative_dual16", |b| {
+        b.iter(|| Ins.derivative(black_box(&xd), black_box(&ud), t))
+    });
+    g.bench_function("rk4_f64", |b| {
+        b.iter(|| rk4_step(&Ins, black_box(&x), black_box(&u), t, dt))
+    });
+    g.bench_function("phi_jacobian_dual16", |b| {
+        b.iter(|| jacobian(black_box(&x), |xd| euler_step(&Ins, xd, &lift(&u), t, dt)))
+    });
+    g.bench_function("g_jacobian_dual6", |b| {
+        b.iter(|| jacobian(black_box(&u), |ud| euler_step(&Ins, &lift(&x), ud, t, dt)))
+    });
+    let (_, gm) = jacobian(&u, |ud| euler_step(&Ins, &lift(&x), ud, t, dt));
+    g.bench_function("q_gwgt", |b| {
+        b.iter(|| black_box(&gm) * black_box(&w) * gm.transpose())
+    });
+    let (_, phi) = jacobian(&x, |xd| euler_step(&Ins, xd, &lift(&u), t, dt));
+    let q = gm * w * gm.transpose();
+    g.bench_function("propagate_fixed", |b| {
+        let mut be = NalgebraFixed;
+        b.iter(|| be.propagate(black_box(&phi), black_box(&p), black_box(&q)))
+    });
+    g.bench_function("propagate_faer", |b| {
+        let mut be = Faer::default();
+        b.iter(|| be.propagate(black_box(&phi), black_box(&p), black_box(&q)))
+    });
+    g.finish();
+}
+
+fn rd08_flight(c: &mut Criterion, ins: &Ins16) {
+    let imu = &ins.case.log.imu;
+    let gps_model = ins.scenario.gps_model();
+    let t_end = imu.last().unwrap().t;
+    let x0 = ins.scenario.initial_estimate(&ins.case.truth[0]);
+    let mut g = c.benchmark_group("rd08_flight");
+    g.sample_size(10);
+    g.bench_function(
+        BenchmarkId::new("ekf", format!("{:.0}s_{}imu", t_end - imu[0].t, imu.len())),
+        |b| {
+            b.iter(|| {
+                let mut f = ins.scenario.build_filter_at(x0, imu[0].t).unwrap();
+                run_filter(&mut f, imu, Some(&ins.case.log.gps), &gps_model, t_end).unwrap()
+            })
+        },
+    );
+    g.bench_function(
+        BenchmarkId::new("ukf", format!("{:.0}s_{}imu", t_end - imu[0].t, imu.len())),
+        |b| {
+            b.iter(|| {
+                let mut f = ins.ukf();
+                run_filter(&mut f, imu, Some(&ins.case.log.gps), &gps_model, t_end).unwrap()
+            })
+        },
+    );
+    g.finish();
+}
+
+fn sweep_ekf<B: Backend, const N: usize>(c: &mut Criterion, backend: B) {
+    let model = CoupledOscillators::<N>::default();
+    let sensor = AnglesOf3 { sigma: 0.05 };
+    let mut f = Kalman::ekf(
+        Continuous::new(model),
+        Euclidean,
+        CoupledOscillators::<N>::initial_state(),
+        CoupledOscillators::<N>::initial_covariance(),
+        ProcessNoise::from_inputs(SMatrix::<f64, 1, 1>::new(1e-2)),
+        0.0,
+    )
+    .unwrap()
+    .with_backend(backend);
+    let u = SVector::<f64, 1>::new(0.1);
+    let z = SVector::<f64, 3>::new(0.05, -0.1, 0.2);
+    // Repeated steps on one filter (no clones: they would be 2 MiB each at n = 512); the
+    // cost of a step does not depend on the values.
+    let mut g = c.benchmark_group("sweep_ekf/predict");
+    if N >= 256 {
+        g.sample_size(10);
+    }
+    g.bench_function(BenchmarkId::new(B::NAME, N), |b| {
+        b.iter(|| f.predict(black_box(&u), 0.01).unwrap())
+    });
+    g.finish();
+    let mut g = c.benchmark_group("sweep_ekf/update");
+    if N >= 256 {
+        g.sample_size(10);
+    }
+    g.bench_function(BenchmarkId::new(B::NAME, N), |b| {
+        b.iter(|| f.update(&sensor, black_box(&z)).unwrap())
+    });
+    g.finish();
+}
+
+fn sweep_n<const N: usize>(c: &mut Criterion) {
+    kernels::<_, N>(c, "sweep_kernel", NalgebraFixed);
+    kernels::<_, N>(c, "sweep_kernel", NalgebraDynamic::default());
+    kernels::<_, N>(c, "sweep_kernel", Faer::default());
+    sweep_ekf::<_, N>(c, NalgebraFixed);
+    sweep_ekf::<_, N>(c, NalgebraDynamic::default());
+    sweep_ekf::<_, N>(c, Faer::default());
+}
+
+fn sweep(c: &mut Criterion) {
+    sweep_n::<6>(c);
+    sweep_n::<16>(c);
+    sweep_n::<32>(c);
+    sweep_n::<64>(c);
+    sweep_n::<128>(c);
+    sweep_n::<256>(c);
+    sweep_n::<512>(c);
+}
+
+fn main() {
+    let run = || {
+        let mut c = Criterion::default()
+            .warm_up_time(Duration::from_millis(800))
+            .measurement_time(Duration::from_secs(2))
+            .sample_size(30)
+            .configure_from_args();
+        kernel_16(&mut c);
+        let ins = Ins16::new();
+        ins_engines(&mut c, &ins, NalgebraFixed);
+        ins_engines(&mut c, &ins, NalgebraDynamic::default());
+        ins_engines(&mut c, &ins, Faer::default());
+        ins_predict_pieces(&mut c, &ins);
+        rd08_flight(&mut c, &ins);
+        sweep(&mut c);
+        c.final_summary();
+    };
+    std::thread::Builder::new()
+        .stack_size(1 << 30)
+        .spawn(run)
+        .unwrap()
+        .join()
+        .unwrap();
+}

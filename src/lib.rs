@@ -11,6 +11,7 @@
 //! - [`engine`]: the filters and their numerical policy; [`backend`]: the covariance algebra
 //!   they run on (nalgebra fixed-size by default, nalgebra dynamic, faer), one type parameter;
 //! - [`stats`]: NEES/NIS and χ² bounds; [`testing`]: the conformance suite for user models;
+//! - [`synthetic`]: a model of any size `N` (coupled oscillators) for benchmarks;
 //! - [`montecarlo`]: the parallel Monte Carlo harness and its ANEES / ANIS / RMS reducers.
 #![deny(missing_docs)]
 
@@ -24,6 +25,7 @@ pub mod model;
 pub mod montecarlo;
 pub mod scalar;
 pub mod stats;
+pub mod synthetic;
 pub mod testing;
 
 pub use dual::Dual;

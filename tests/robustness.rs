@@ -587,6 +587,20 @@ proptest! {
     }
 }
 
+/// Found by the fuzzing above: an accelerometer sample of -6e45 m/s² over 6 ms keeps the
+/// covariance's norm finite but sends the state to 1e211 (a quaternion block of 1e167 that
+/// cannot be normalised), and the tangent covariance came out NaN. Such a step is now
+/// rejected and leaves the filter unchanged, on every engine.
+#[test]
+fn a_step_that_overflows_the_state_is_rejected() {
+    let u = [0.0, 0.0, 0.0, -6.183699468070829e45, 0.0, 0.0];
+    for mut filter in fresh_filters() {
+        let before = (filter.time(), filter.estimate(), filter.covariance());
+        assert!(filter.predict(&u.into(), 0.006353620910844758).is_err());
+        assert_eq!(before, (filter.time(), filter.estimate(), filter.covariance()));
+    }
+}
+
 // ---------------------------------------------------------------- checkpoint / resume
 
 /// Runs `filter` over `imu[..]` with GPS, checkpointing to JSON at the middle and resuming

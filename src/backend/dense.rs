@@ -12,16 +12,10 @@ const SLOTS: usize = 8;
 /// matrices are copied in, multiplied with `gemm` (which dispatches to matrixmultiply's
 /// blocked kernels above 5×5) and copied out.
 ///
-/// The workspaces are allocated on first use and kept; a clone starts with empty ones.
-#[derive(Debug, Default)]
+/// The workspaces are allocated on first use and kept; a clone copies them.
+#[derive(Debug, Clone, Default)]
 pub struct NalgebraDynamic {
     slots: Vec<DMatrix<f64>>,
-}
-
-impl Clone for NalgebraDynamic {
-    fn clone(&self) -> Self {
-        Self::default()
-    }
 }
 
 impl NalgebraDynamic {

@@ -17,7 +17,8 @@ const SLOTS: usize = 4;
 /// The engine's `SMatrix` storage is column-major, so it is read in place through
 /// `MatRef` views and results are written in place through `MatMut` views; only
 /// intermediates live in backend-owned `Mat` buffers, and the Cholesky's scratch in a
-/// `MemBuffer`. All of it is allocated on first use and kept; a clone starts empty.
+/// `MemBuffer`. All of it is allocated on first use and kept; a clone gets buffers of the
+/// same sizes (so a cloned filter does not allocate in its first step either).
 #[derive(Default)]
 pub struct Faer {
     slots: Vec<Mat<f64>>,
@@ -34,7 +35,14 @@ impl std::fmt::Debug for Faer {
 
 impl Clone for Faer {
     fn clone(&self) -> Self {
-        Self::default()
+        let mut copy = Self {
+            slots: self.slots.clone(),
+            stack: None,
+        };
+        if let Some((dim, _)) = &self.stack {
+            copy.stack(*dim);
+        }
+        copy
     }
 }
 

@@ -17,7 +17,7 @@
 //!   writing into preallocated scratch; no allocation after the first step.
 //!
 //! A backend owns only scratch: it is not serialised (a restored filter rebuilds it on
-//! first use), and cloning a filter clones an empty or equivalent workspace. Results agree
+//! first use), and cloning a filter clones the workspace. Results agree
 //! across backends to round-off (`tests/backends.rs`).
 //!
 //! ```

@@ -245,6 +245,7 @@ where
         if self.config.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
+        check_bounded("squared norm of the predicted state", &x)?;
         check_bounded("squared norm of the predicted covariance", &p)?;
         if let Some(history) = &mut self.history {
             history.push(PredictRecord {
@@ -317,6 +318,7 @@ where
         if self.config.normalization != Normalization::Never {
             self.space.normalize(&mut x);
         }
+        check_bounded("squared norm of the updated state", &x)?;
         check_bounded("squared norm of the updated covariance", &p)?;
         self.x = x;
         self.p = p;
@@ -380,7 +382,14 @@ where
 /// A covariance can be finite yet so large that any product with it overflows (a
 /// diverged step, e.g. an absurd input), so that `covariance()` would report infinities.
 /// A finite squared Frobenius norm bounds every entry by ~1e154: cheap, and enough.
-fn check_bounded<const K: usize>(what: &'static str, p: &SMatrix<f64, K, K>) -> Result<()> {
+///
+/// The same holds for a state: a finite state whose squared norm overflows (e.g. a
+/// quaternion block of 1e167 after an absurd input) cannot be normalised and makes every
+/// chart Jacobian NaN, so it is rejected too.
+pub(crate) fn check_bounded<const R: usize, const C: usize>(
+    what: &'static str,
+    p: &SMatrix<f64, R, C>,
+) -> Result<()> {
     if p.norm_squared().is_finite() {
         Ok(())
     } else {

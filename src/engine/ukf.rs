@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::linearize::{input_jacobian_in_chart, process_noise};
 use crate::backend::{symmetrize, Backend, NalgebraFixed};
+use super::kalman::check_bounded;
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
@@ -461,6 +462,8 @@ where
         if self.config.kalman.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
+        check_bounded("squared norm of the predicted state", &x)?;
+        check_bounded("squared norm of the predicted covariance", &p)?;
         if let Some(history) = &mut self.history {
             history.push(PredictRecord {
                 t0: self.t,
@@ -550,6 +553,8 @@ where
         if self.config.kalman.normalization != Normalization::Never {
             self.space.normalize(&mut x);
         }
+        check_bounded("squared norm of the updated state", &x)?;
+        check_bounded("squared norm of the updated covariance", &p)?;
         self.repairs += u64::from(repaired);
         self.x = x;
         self.p = p;
