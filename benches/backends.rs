@@ -23,7 +23,7 @@ use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
 use fusekit::engine::Ukf;
 use fusekit::manifold::chart_jacobian;
 use fusekit::synthetic::{AnglesOf3, CoupledOscillators};
-use fusekit::{Continuous, Euclidean, Filter, Kalman, ProcessNoise};
+use fusekit::{Continuous, Euclidean, Filter, Kalman, MeasurementModel, ProcessNoise};
 use fusekit_models::ins::{Ins, InsSpace, NE, NX};
 use fusekit_models::rocket::Rocket;
 use fusekit_models::scenario::{imu_input, run_filter, InsFilter, Rd08Case, Scenario};
@@ -253,15 +253,26 @@ fn sweep_ekf<B: Backend, const N: usize>(c: &mut Criterion, backend: B) {
     .unwrap()
     .with_backend(backend);
     let u = SVector::<f64, 1>::new(0.1);
-    let z = SVector::<f64, 3>::new(0.05, -0.1, 0.2);
-    // Repeated steps on one filter (no clones: they would be 2 MiB each at n = 512); the
-    // cost of a step does not depend on the values.
+    // 20 predict + update cycles first: a realistic, dense covariance.
+    for _ in 0..20 {
+        f.predict(&u, 0.01).unwrap();
+        let z = sensor.measure(&f.estimate()) + SVector::<f64, 3>::new(0.01, -0.02, 0.015);
+        f.update(&sensor, &z).unwrap();
+    }
+    let z = sensor.measure(&f.estimate()) + SVector::<f64, 3>::new(0.01, -0.02, 0.015);
+    // Every iteration steps a fresh clone of that filter (clones are not timed; at most 16
+    // held at once: 2 MiB each at n = 512), so all backends time the same step.
+    let batch = BatchSize::NumIterations(16);
     let mut g = c.benchmark_group("sweep_ekf/predict");
     if N >= 256 {
         g.sample_size(10);
     }
     g.bench_function(BenchmarkId::new(B::NAME, N), |b| {
-        b.iter(|| f.predict(black_box(&u), 0.01).unwrap())
+        b.iter_batched_ref(
+            || f.clone(),
+            |f| f.predict(black_box(&u), 0.01).unwrap(),
+            batch,
+        )
     });
     g.finish();
     let mut g = c.benchmark_group("sweep_ekf/update");
@@ -269,7 +280,11 @@ fn sweep_ekf<B: Backend, const N: usize>(c: &mut Criterion, backend: B) {
         g.sample_size(10);
     }
     g.bench_function(BenchmarkId::new(B::NAME, N), |b| {
-        b.iter(|| f.update(&sensor, black_box(&z)).unwrap())
+        b.iter_batched_ref(
+            || f.clone(),
+            |f| f.update(&sensor, black_box(&z)).unwrap(),
+            batch,
+        )
     });
     g.finish();
 }
@@ -285,6 +300,8 @@ fn sweep_n<const N: usize>(c: &mut Criterion) {
 
 fn sweep(c: &mut Criterion) {
     sweep_n::<6>(c);
+    sweep_n::<8>(c);
+    sweep_n::<12>(c);
     sweep_n::<16>(c);
     sweep_n::<32>(c);
     sweep_n::<64>(c);

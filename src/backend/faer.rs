@@ -2,7 +2,7 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::{factor, solve};
-use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::matmul as faer_matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use nalgebra::{SMatrix, SVector};
 
@@ -46,12 +46,50 @@ impl Clone for Faer {
     }
 }
 
+/// Clears the upper halves of the vector registers after faer's kernels.
+///
+/// faer's AVX-512 matrix-multiply microkernels (used from about 32×32 up) return with the
+/// upper register halves dirty. Every legacy-SSE instruction after that — which is all of
+/// the baseline-x86-64 code around them: the model, the dual numbers, libm's `sin` — then
+/// pays a transition penalty: measured, an EKF predict at n = 32 went from 15 µs to 55 µs,
+/// and the slowdown outlived the faer call. `vzeroupper` restores the clean state.
+#[inline]
+fn clean_upper_state() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx")]
+        fn zero_upper() {
+            // A safe intrinsic inside a function that enables `avx`.
+            core::arch::x86_64::_mm256_zeroupper();
+        }
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU supports AVX (checked just above), the only requirement of
+            // calling a `#[target_feature(enable = "avx")]` function.
+            unsafe { zero_upper() }
+        }
+    }
+}
+
 fn view<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> MatRef<'_, f64> {
     MatRef::from_column_major_slice(m.as_slice(), R, C)
 }
 
 fn view_mut<const R: usize, const C: usize>(m: &mut SMatrix<f64, R, C>) -> MatMut<'_, f64> {
     MatMut::from_column_major_slice_mut(m.as_mut_slice(), R, C)
+}
+
+/// faer's `matmul`, then [`clean_upper_state`].
+#[allow(clippy::too_many_arguments)]
+fn matmul(
+    dst: MatMut<'_, f64>,
+    beta: Accum,
+    lhs: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    alpha: f64,
+    par: Par,
+) {
+    faer_matmul(dst, beta, lhs, rhs, alpha, par);
+    clean_upper_state();
 }
 
 impl Faer {
@@ -88,14 +126,16 @@ impl Faer {
     /// left as it was). False when `a` is not positive definite.
     fn factor_in_place(&mut self, a: MatMut<'_, f64>) -> bool {
         let n = a.nrows();
-        factor::cholesky_in_place(
+        let ok = factor::cholesky_in_place(
             a,
             Default::default(),
             Par::Seq,
             self.stack(n),
             Default::default(),
         )
-        .is_ok()
+        .is_ok();
+        clean_upper_state();
+        ok
     }
 }
 
@@ -162,6 +202,7 @@ impl Backend for Faer {
             rhs[(i, K)] = nu[i];
         }
         solve::solve_in_place(view(&l), rhs.as_mut(), Par::Seq, self.stack(M));
+        clean_upper_state();
         let gain = SMatrix::<f64, K, M>::from_fn(|j, i| rhs[(i, j)]);
         let nis = (0..M).map(|i| nu[i] * rhs[(i, K)]).sum();
         self.put(1, rhs);

@@ -26,11 +26,20 @@ where
     P: Propagator<N, U>,
     C: StateSpace<N, K>,
 {
-    let center = propagator.linearization_map(x, u, t, dt);
-    let (_, phi) = jacobian(&SVector::<f64, K>::zeros(), |d| {
-        let moved = propagator.linearization_map(&chart.plus(&lift(x), d), &lift(u), t, dt);
-        chart.minus(&moved, &lift::<Dual<K>, N>(&center))
-    });
+    let phi = if C::EUCLIDEAN && K == N {
+        // Fast path, same bits: `x ⊞ δ` seeds `x` directly, and `⊟ center` subtracts a
+        // constant (its derivative parts are zero), so Φ is the map's derivative parts.
+        let seeded = SVector::<Dual<K>, N>::from_fn(|i, _| Dual::variable(x[i], i));
+        let moved = propagator.linearization_map(&seeded, &lift(u), t, dt);
+        SMatrix::<f64, K, K>::from_fn(|r, c| moved[r].eps[c])
+    } else {
+        let center = propagator.linearization_map(x, u, t, dt);
+        jacobian(&SVector::<f64, K>::zeros(), |d| {
+            let moved = propagator.linearization_map(&chart.plus(&lift(x), d), &lift(u), t, dt);
+            chart.minus(&moved, &lift::<Dual<K>, N>(&center))
+        })
+        .1
+    };
     let g = input_jacobian_in_chart(propagator, chart, x, u, t, dt);
     let phi = match propagator.transition() {
         Transition::FirstOrder | Transition::ExactStep => phi,
@@ -57,6 +66,12 @@ where
     P: Propagator<N, U>,
     C: StateSpace<N, K>,
 {
+    if C::EUCLIDEAN && K == N {
+        // Fast path, same bits (see `step_jacobians`).
+        let seeded = SVector::<Dual<U>, U>::from_fn(|i, _| Dual::variable(u[i], i));
+        let moved = propagator.linearization_map(&lift(x), &seeded, t, dt);
+        return SMatrix::<f64, K, U>::from_fn(|r, c| moved[r].eps[c]);
+    }
     let center = propagator.linearization_map(x, u, t, dt);
     jacobian(u, |ud| {
         let moved = propagator.linearization_map(&lift(x), ud, t, dt);
