@@ -1,7 +1,8 @@
 //! Backends side by side, in one run (`cargo bench --bench backends`):
 //!
 //! - `kernel_16`: the bare covariance kernels at n = 16, m = 3 — predict `ΦPΦᵀ + Q` and
-//!   the Joseph update — on each backend;
+//!   the Joseph update — on each backend, and faer's allocating operator API for contrast;
+//! - `ins_predict_pieces`: the parts of one EKF predict on the INS, timed alone;
 //! - `ins_step`: one IMU step (predict: RK4, autodiff Φ and G, Q, covariance) and one GPS
 //!   update of the EKF, the error-state EKF and the UKF on the 16-state INS of
 //!   `fusekit-models`, per backend;
@@ -53,7 +54,14 @@ fn kernels<B: Backend, const K: usize>(c: &mut Criterion, group: &str, backend: 
     g.finish();
     let mut g = c.benchmark_group(format!("{group}/joseph"));
     g.bench_function(BenchmarkId::new(B::NAME, K), |bch| {
-        bch.iter(|| b.joseph(black_box(&gain), black_box(&h), black_box(&p), black_box(&r)))
+        bch.iter(|| {
+            b.joseph(
+                black_box(&gain),
+                black_box(&h),
+                black_box(&p),
+                black_box(&r),
+            )
+        })
     });
     g.finish();
 }
@@ -62,6 +70,15 @@ fn kernel_16(c: &mut Criterion) {
     kernels::<_, 16>(c, "kernel_16", NalgebraFixed);
     kernels::<_, 16>(c, "kernel_16", NalgebraDynamic::default());
     kernels::<_, 16>(c, "kernel_16", Faer::default());
+    // The trap: faer's convenient allocating operators for the same ΦPΦᵀ + Q.
+    let (phi, p, q) = test_matrices::<16>();
+    let m = |a: &SMatrix<f64, 16, 16>| faer::Mat::<f64>::from_fn(16, 16, |i, j| a[(i, j)]);
+    let (phi, p, q) = (m(&phi), m(&p), m(&q));
+    let mut g = c.benchmark_group("kernel_16/predict");
+    g.bench_function(BenchmarkId::new("faer-allocating-operators", 16), |b| {
+        b.iter(|| black_box(&phi) * black_box(&p) * phi.transpose() + black_box(&q))
+    });
+    g.finish();
 }
 
 /// The RD-08 case and the INS filters' inputs.
@@ -138,7 +155,10 @@ fn step<F: Filter<NX, NE, 6> + Clone>(
 
 fn ins_engines<B: Backend>(c: &mut Criterion, ins: &Ins16, backend: B) {
     let gps = ins.scenario.gps_model();
-    for engine in [fusekit_models::scenario::EngineKind::Ekf, fusekit_models::scenario::EngineKind::Eskf] {
+    for engine in [
+        fusekit_models::scenario::EngineKind::Ekf,
+        fusekit_models::scenario::EngineKind::Eskf,
+    ] {
         let scenario = Scenario {
             engine,
             ..ins.scenario.clone()
@@ -149,8 +169,24 @@ fn ins_engines<B: Backend>(c: &mut Criterion, ins: &Ins16, backend: B) {
         };
         let (f, u, z) = ins.warmed();
         match f {
-            InsFilter::Ekf(f) => step(c, "ekf", B::NAME, &f.with_backend(backend.clone()), &u, &z, &gps),
-            InsFilter::Eskf(f) => step(c, "eskf", B::NAME, &f.with_backend(backend.clone()), &u, &z, &gps),
+            InsFilter::Ekf(f) => step(
+                c,
+                "ekf",
+                B::NAME,
+                &f.with_backend(backend.clone()),
+                &u,
+                &z,
+                &gps,
+            ),
+            InsFilter::Eskf(f) => step(
+                c,
+                "eskf",
+                B::NAME,
+                &f.with_backend(backend.clone()),
+                &u,
+                &z,
+                &gps,
+            ),
         }
     }
     let (_, u, z) = ins.warmed();

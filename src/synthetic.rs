@@ -69,7 +69,12 @@ impl<const N: usize> CoupledOscillators<N> {
 }
 
 impl<const N: usize> ProcessModel<N, 1> for CoupledOscillators<N> {
-    fn derivative<S: Scalar>(&self, x: &SVector<S, N>, u: &SVector<S, 1>, _t: f64) -> SVector<S, N> {
+    fn derivative<S: Scalar>(
+        &self,
+        x: &SVector<S, N>,
+        u: &SVector<S, 1>,
+        _t: f64,
+    ) -> SVector<S, N> {
         let m = N / 2;
         let mut out = SVector::<S, N>::zeros();
         for i in 0..m {

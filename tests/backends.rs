@@ -19,9 +19,7 @@ use fusekit::manifold::chart_jacobian;
 use fusekit::{Continuous, Euclidean, Filter};
 use fusekit_models::ins::{Ins, InsSpace, NE, NX};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{
-    run_filter, EngineKind, FilterRun, InsFilter, Rd08Case, Scenario,
-};
+use fusekit_models::scenario::{run_filter, EngineKind, FilterRun, InsFilter, Rd08Case, Scenario};
 use nalgebra::SMatrix;
 
 const TOL: f64 = 1e-9;
@@ -66,7 +64,11 @@ fn assert_same(
     tol: f64,
 ) {
     assert_eq!(reference.estimates.len(), run.estimates.len(), "{label}");
-    assert_eq!(reference.innovations.len(), run.innovations.len(), "{label}");
+    assert_eq!(
+        reference.innovations.len(),
+        run.innovations.len(),
+        "{label}"
+    );
     let (mut worst, mut worst_p): (f64, f64) = (0.0, 0.0);
     for (a, b) in reference.estimates.iter().zip(&run.estimates) {
         assert_eq!(a.t, b.t, "{label}");
@@ -102,10 +104,18 @@ fn assert_same(
     }
     for (a, b) in reference.innovations.iter().zip(&run.innovations) {
         assert_eq!(a.accepted, b.accepted, "{label}");
-        assert!(close(a.nis, b.nis, 1e-12, tol), "{label}: NIS {} vs {}", a.nis, b.nis);
+        assert!(
+            close(a.nis, b.nis, 1e-12, tol),
+            "{label}: NIS {} vs {}",
+            a.nis,
+            b.nis
+        );
         for i in 0..3 {
             let floor = a.covariance[(i, i)].sqrt();
-            assert!(close(a.residual[i], b.residual[i], floor, tol), "{label}: ν");
+            assert!(
+                close(a.residual[i], b.residual[i], floor, tol),
+                "{label}: ν"
+            );
         }
     }
     println!("{label}: worst relative difference: state {worst:.2e}, covariance {worst_p:.2e}");
@@ -223,8 +233,6 @@ fn backend_scratch_is_not_serialised() {
     assert_eq!(f.estimate(), g.estimate());
     assert_eq!(f.covariance(), g.covariance());
 }
-
-
 
 /// Why the UKF cannot meet 1e-9 across backends: on the fixed backend alone, `P₀` scaled by
 /// `1 + 4ε` changes the state after 0.8 s of flight by far more than 1e-9 relative.

@@ -86,11 +86,20 @@ fn filter_steps_allocate_nothing_on_the_fixed_backend() {
         duration_s: 3.0,
         ..Scenario::default()
     };
-    let case = scenario.sense(scenario.fly(&Rocket::rd08().unwrap()).unwrap()).unwrap();
+    let case = scenario
+        .sense(scenario.fly(&Rocket::rd08().unwrap()).unwrap())
+        .unwrap();
     let gps = scenario.gps_model();
     let x0 = scenario.initial_estimate(&case.truth[0]);
     let t0 = case.log.imu[0].t;
-    assert!(case.log.gps.iter().filter(|f| f.t <= case.log.imu[100].t).count() >= 5);
+    assert!(
+        case.log
+            .gps
+            .iter()
+            .filter(|f| f.t <= case.log.imu[100].t)
+            .count()
+            >= 5
+    );
 
     for engine in [EngineKind::Ekf, EngineKind::Eskf] {
         let mut filter = Scenario {

@@ -597,7 +597,10 @@ fn a_step_that_overflows_the_state_is_rejected() {
     for mut filter in fresh_filters() {
         let before = (filter.time(), filter.estimate(), filter.covariance());
         assert!(filter.predict(&u.into(), 0.006353620910844758).is_err());
-        assert_eq!(before, (filter.time(), filter.estimate(), filter.covariance()));
+        assert_eq!(
+            before,
+            (filter.time(), filter.estimate(), filter.covariance())
+        );
     }
 }
 

@@ -155,7 +155,10 @@ impl Backend for NalgebraDynamic {
         wt_d.copy_from_slice(wt.as_slice());
         out.gemm(1.0, &wr_d, &wt_d, 1.0);
         let res = store::<K, K>(&out);
-        for (i, m) in [w, wt_d, pm, ikh, t, ikh_t, out, wr_d].into_iter().enumerate() {
+        for (i, m) in [w, wt_d, pm, ikh, t, ikh_t, out, wr_d]
+            .into_iter()
+            .enumerate()
+        {
             self.put(i, m);
         }
         res

@@ -149,7 +149,14 @@ impl Backend for Faer {
         q: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
         let mut t = self.take(0, K, K);
-        matmul(t.as_mut(), Accum::Replace, view(phi), view(p), 1.0, Par::Seq);
+        matmul(
+            t.as_mut(),
+            Accum::Replace,
+            view(phi),
+            view(p),
+            1.0,
+            Par::Seq,
+        );
         let mut out = *q;
         matmul(
             view_mut(&mut out),
@@ -179,7 +186,14 @@ impl Backend for Faer {
             Par::Seq,
         );
         let mut s = *r;
-        matmul(view_mut(&mut s), Accum::Add, view(h), view(&ph), 1.0, Par::Seq);
+        matmul(
+            view_mut(&mut s),
+            Accum::Add,
+            view(h),
+            view(&ph),
+            1.0,
+            Par::Seq,
+        );
         (ph, symmetrize(&s))
     }
 
@@ -221,9 +235,23 @@ impl Backend for Faer {
         for i in 0..K {
             ikh[(i, i)] = 1.0;
         }
-        matmul(ikh.as_mut(), Accum::Add, view(gain), view(h), -1.0, Par::Seq);
+        matmul(
+            ikh.as_mut(),
+            Accum::Add,
+            view(gain),
+            view(h),
+            -1.0,
+            Par::Seq,
+        );
         let mut t = self.take(2, K, K);
-        matmul(t.as_mut(), Accum::Replace, ikh.as_ref(), view(p), 1.0, Par::Seq);
+        matmul(
+            t.as_mut(),
+            Accum::Replace,
+            ikh.as_ref(),
+            view(p),
+            1.0,
+            Par::Seq,
+        );
         let mut out = SMatrix::<f64, K, K>::zeros();
         matmul(
             view_mut(&mut out),

@@ -4,10 +4,10 @@ use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 use super::linearize::{process_noise, step_jacobians};
-use crate::backend::{Backend, NalgebraFixed};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
+use crate::backend::{Backend, NalgebraFixed};
 use crate::dual::Dual;
 use crate::error::{check_finite, FilterError, Result};
 use crate::manifold::{chart_jacobian, Euclidean, StateSpace};

@@ -11,12 +11,12 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use super::linearize::{input_jacobian_in_chart, process_noise};
-use crate::backend::{symmetrize, Backend, NalgebraFixed};
 use super::kalman::check_bounded;
+use super::linearize::{input_jacobian_in_chart, process_noise};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
+use crate::backend::{symmetrize, Backend, NalgebraFixed};
 use crate::dual::Dual;
 use crate::error::{check_finite, FilterError, Result};
 use crate::manifold::{weighted_mean, StateSpace};
