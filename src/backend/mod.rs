@@ -12,7 +12,8 @@
 //!   no scratch; the fastest for the small states of navigation filters.
 //! - [`NalgebraDynamic`]: the same algebra on `DMatrix` workspaces owned by the backend
 //!   (copied in and out), i.e. nalgebra's `gemm` (matrixmultiply) for large states.
-//! - [`Faer`] (cargo feature `faer`, on by default): faer's `matmul` and in-place Cholesky,
+//! - `Faer` (cargo feature `faer`, off by default; the crate's own tests and benches turn
+//!   it on through a dev-dependency on themselves): faer's `matmul` and in-place Cholesky,
 //!   always `Par::Seq`, reading the engine's matrices in place through `MatRef` views and
 //!   writing into preallocated scratch; no allocation after the first step.
 //!
