@@ -1,6 +1,7 @@
 //! The hot loop of a filter step allocates nothing on the fixed-size backend: a counting
 //! global allocator around predict + update loops of the EKF, the error-state EKF and the
-//! UKF on the 16-state INS with GPS.
+//! UKF on the 16-state INS with GPS. The EKF on faer is checked too, once its scratch
+//! exists.
 //!
 //! One test in this file, and only the test's own thread is counted (a thread-local flag),
 //! so the harness's threads cannot disturb the count.
@@ -8,6 +9,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
+use fusekit::backend::Faer;
 use fusekit::engine::Ukf;
 use fusekit::manifold::chart_jacobian;
 use fusekit::{Continuous, Euclidean, Filter};
@@ -114,6 +116,19 @@ fn filter_steps_allocate_nothing_on_the_fixed_backend() {
         };
         assert_eq!(n, 0, "{engine:?}: {n} allocations in 1 s of flight");
     }
+
+    // faer too, once its scratch exists (the first predict and update size it).
+    let InsFilter::Ekf(f) = scenario.build_filter_at(x0, t0).unwrap() else {
+        unreachable!("the default engine is the EKF")
+    };
+    let mut f = f.with_backend(Faer::default());
+    let fix = &case.log.gps[0];
+    f.predict(&imu_input(&case.log.imu[0], &case.log.imu[1]), 0.01)
+        .unwrap();
+    f.update(&gps, &SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h))
+        .unwrap();
+    let n = allocations(|| fly(&mut f, &case, &gps));
+    assert_eq!(n, 0, "EKF on faer: {n} allocations in 1 s of flight");
 
     let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &InsSpace::default(), &x0);
     let mut ukf = Ukf::new(
