@@ -105,9 +105,12 @@ impl Backend for NalgebraFixed {
         b: &[SVector<f64, L>],
         w: &[f64],
     ) -> SMatrix<f64, K, L> {
+        // In-place rank-1 updates (`ger`): one pass over the K×L entries per point, where
+        // `out += a bᵀ · w` made two temporaries and three passes (measured: a third of a
+        // UKF predict on the INS).
         let mut out = SMatrix::<f64, K, L>::zeros();
         for ((ai, bi), wi) in a.iter().zip(b).zip(w) {
-            out += ai * bi.transpose() * *wi;
+            out.ger(*wi, ai, bi, 1.0);
         }
         out
     }
