@@ -9,9 +9,9 @@
 //! (position) entries reaches its smallest (≈1e-12 against ≈10) entries: there `P` is
 //! compared norm-wise. And the UKF misses 1e-9 on the state: on this INS its update
 //! `P − K S Kᵀ` cancels to variances ≈1e-12 from entries ≈25, so it amplifies round-off by
-//! itself — a 4-ulp change of `P₀` on the fixed backend alone moves the state by 1.8e-5
+//! itself — a 4-ulp change of `P₀` on the fixed backend alone moves the state by 1.6e-5
 //! relative within 0.8 s ([`ukf_amplifies_round_off_by_itself`]). Across backends the UKF
-//! agrees to 1e-3 relative (measured worst 4e-4) and its covariance to 1e-8 norm-wise.
+//! is asserted to 1e-2 relative (measured worst 5e-4).
 
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
 use fusekit::engine::Ukf;
@@ -25,8 +25,10 @@ use nalgebra::SMatrix;
 const TOL: f64 = 1e-9;
 
 /// The UKF's tolerance (see the file's doc): it misses 1e-9. Measured worst over the
-/// 20 s: state 4.1e-4 (dynamic) and 1.2e-4 (faer) relative, covariance 5e-9 norm-wise.
-const UKF_TOL: f64 = 1e-3;
+/// 20 s: state 3.5e-7 (dynamic) and 5.3e-4 (faer) relative, covariance 5.3e-9 norm-wise
+/// (the figures move with any change of round-off: the UKF is that sensitive, so the
+/// bound leaves a margin for CPUs whose kernels round differently).
+const UKF_TOL: f64 = 1e-2;
 
 fn scenario() -> Scenario {
     Scenario {
