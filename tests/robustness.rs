@@ -414,6 +414,18 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
 
 // ---------------------------------------------------------------- fuzzing
 
+/// A fixed seed: the campaign is the same on every machine, and a failure reproduces.
+/// (A failure found once becomes an explicit test below, as the overflowing step did.)
+fn seeded(cases: u32) -> ProptestConfig {
+    ProptestConfig {
+        cases,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0xF0_5E_C1_7E),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    }
+}
+
+
 /// Tokens a fuzzed CSV field is made of: numbers, edge cases and garbage.
 fn field() -> impl Strategy<Value = String> {
     prop_oneof![
@@ -491,7 +503,7 @@ fn parse_all(data: &[u8]) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(512))]
+    #![proptest_config(seeded(512))]
 
     #[test]
     fn parser_never_panics_on_arbitrary_bytes(data in prop::collection::vec(any::<u8>(), 0..400)) {
@@ -564,7 +576,7 @@ fn fresh_filters() -> Vec<InsFilter> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(128))]
+    #![proptest_config(seeded(128))]
 
     #[test]
     fn filter_steps_never_panic_and_failures_change_nothing(
