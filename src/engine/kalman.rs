@@ -348,13 +348,10 @@ where
         let smoothed = rts(&self.chart, history, (self.t, self.x, self.p))?;
         Ok(smoothed
             .into_iter()
-            .map(|(t, x, p)| {
-                let j: SMatrix<f64, D, K> = chart_jacobian(&self.chart, &self.space, &x);
-                SmoothedEstimate {
-                    t,
-                    x,
-                    p: j * p * j.transpose(),
-                }
+            .map(|(t, x, p)| SmoothedEstimate {
+                t,
+                p: tangent_covariance(&self.chart, &self.space, &x, &p),
+                x,
             })
             .collect())
     }
