@@ -425,7 +425,6 @@ fn seeded(cases: u32) -> ProptestConfig {
     }
 }
 
-
 /// Tokens a fuzzed CSV field is made of: numbers, edge cases and garbage.
 fn field() -> impl Strategy<Value = String> {
     prop_oneof![
