@@ -75,6 +75,12 @@ impl<const N: usize> ProcessModel<N, 1> for CoupledOscillators<N> {
         u: &SVector<S, 1>,
         _t: f64,
     ) -> SVector<S, N> {
+        const {
+            assert!(
+                N >= 6 && N.is_multiple_of(2),
+                "CoupledOscillators needs an even N ≥ 6"
+            )
+        };
         let m = N / 2;
         let mut out = SVector::<S, N>::zeros();
         for i in 0..m {
@@ -113,6 +119,12 @@ impl AnglesOf3 {
 
 impl<const N: usize> MeasurementModel<N, 3> for AnglesOf3 {
     fn measure<S: Scalar>(&self, x: &SVector<S, N>) -> SVector<S, 3> {
+        const {
+            assert!(
+                N >= 6 && N.is_multiple_of(2),
+                "AnglesOf3 needs an even N ≥ 6"
+            )
+        };
         let [a, b, c] = Self::indices(N);
         SVector::<S, 3>::new(x[a], x[b], x[c])
     }

@@ -231,6 +231,8 @@ fn backend_scratch_is_not_serialised() {
 
 /// Why the UKF cannot meet 1e-9 across backends: on the fixed backend alone, `P₀` scaled by
 /// `1 + 4ε` changes the state after 0.8 s of flight by far more than 1e-9 relative.
+/// A characterisation, not a requirement: if the UKF's conditioning improves and this
+/// fails, tighten the UKF's cross-backend tolerance instead.
 #[test]
 fn ukf_amplifies_round_off_by_itself() {
     let scenario = scenario();

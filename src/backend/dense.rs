@@ -234,6 +234,12 @@ impl Backend for NalgebraDynamic {
         b: &[SVector<f64, L>],
         w: &[f64],
     ) -> SMatrix<f64, K, L> {
+        // An engine invariant (one weight per sigma point), not data: a mismatch would
+        // leave stale scratch columns in the sum.
+        assert!(
+            a.len() == b.len() && a.len() == w.len(),
+            "weighted_outer: lengths differ"
+        );
         let n = a.len();
         let mut aw = self.take(0, K, n);
         let mut bt = self.take(1, n, L);

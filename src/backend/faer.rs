@@ -17,8 +17,10 @@ const SLOTS: usize = 4;
 /// The engine's `SMatrix` storage is column-major, so it is read in place through
 /// `MatRef` views and results are written in place through `MatMut` views; only
 /// intermediates live in backend-owned `Mat` buffers, and the Cholesky's scratch in a
-/// `MemBuffer`. All of it is allocated on first use and kept; a clone gets buffers of the
-/// same sizes (so a cloned filter does not allocate in its first step either).
+/// `MemBuffer`, allocated on first use and kept; a clone gets buffers of the same sizes.
+/// Slots are shared between kernels and re-created when a kernel needs another shape, so
+/// only a filter whose kernels agree on shapes (the EKF: checked by `tests/no_alloc.rs`)
+/// stops allocating after its first step; the UKF's sigma-point sums still allocate.
 #[derive(Default)]
 pub struct Faer {
     slots: Vec<Mat<f64>>,
@@ -354,6 +356,12 @@ impl Backend for Faer {
         b: &[SVector<f64, L>],
         w: &[f64],
     ) -> SMatrix<f64, K, L> {
+        // An engine invariant (one weight per sigma point), not data: a mismatch would
+        // leave stale scratch columns in the sum.
+        assert!(
+            a.len() == b.len() && a.len() == w.len(),
+            "weighted_outer: lengths differ"
+        );
         let n = a.len();
         let mut aw = self.take(0, K, n);
         let mut bm = self.take(3, L, n);
