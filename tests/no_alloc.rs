@@ -1,7 +1,9 @@
-//! The hot loop of a filter step allocates nothing on the fixed-size backend: a counting
-//! global allocator around predict + update loops of the EKF, the error-state EKF and the
-//! UKF on the 16-state INS with GPS. The EKF on faer is checked too, once its scratch
-//! exists.
+//! The hot loop of a filter step allocates nothing: a counting global allocator around
+//! predict + update loops of the EKF, the error-state EKF and the UKF on the 16-state INS
+//! with GPS, on the fixed-size backend from the first step and on faer once its pooled
+//! workspaces have seen every shape (one predict and update). Not on nalgebra's dynamic
+//! backend: its `gemm` (matrixmultiply) allocates packing buffers inside every product
+//! (≈ 2 allocations an IMU step, measured).
 //!
 //! One test in this file, and only the test's own thread is counted (a thread-local flag),
 //! so the harness's threads cannot disturb the count.
@@ -9,9 +11,9 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use fusekit::backend::Faer;
+use fusekit::backend::{Backend, Faer, NalgebraFixed};
 use fusekit::Filter;
-use fusekit_models::ins::{NE, NU, NX, NZ};
+use fusekit_models::ins::{Gps, NE, NU, NX, NZ};
 use fusekit_models::rocket::Rocket;
 use fusekit_models::scenario::{imu_input, EngineKind, InsFilter, Rd08Case, Scenario};
 use nalgebra::SVector;
@@ -64,7 +66,7 @@ fn allocations(f: impl FnOnce()) -> u64 {
 
 /// 1 s of the flight (100 IMU steps, the GPS fixes in it): predict + update, as
 /// `run_filter` does but without recording.
-fn fly<F: Filter<NX, NE, NU>>(filter: &mut F, case: &Rd08Case, gps: &fusekit_models::ins::Gps) {
+fn fly<F: Filter<NX, NE, NU>>(filter: &mut F, case: &Rd08Case, gps: &Gps) {
     let imu = &case.log.imu[..101];
     let mut next_fix = case.log.gps.partition_point(|f| f.t <= filter.time());
     for pair in imu.windows(2) {
@@ -80,8 +82,28 @@ fn fly<F: Filter<NX, NE, NU>>(filter: &mut F, case: &Rd08Case, gps: &fusekit_mod
     }
 }
 
+/// `filter` on `backend`: one predict and one update size its scratch (the UKF's
+/// per-measurement buffers, faer's pooled workspaces); then
+/// the allocations of 1 s of flight.
+fn count_on<B: Backend>(filter: InsFilter, backend: B, case: &Rd08Case, gps: &Gps) -> u64 {
+    match filter {
+        InsFilter::Ekf(f) => warmed_count(f.with_backend(backend), case, gps),
+        InsFilter::Eskf(f) => warmed_count(f.with_backend(backend), case, gps),
+        InsFilter::Ukf(f) => warmed_count(f.with_backend(backend), case, gps),
+    }
+}
+
+fn warmed_count<F: Filter<NX, NE, NU>>(mut f: F, case: &Rd08Case, gps: &Gps) -> u64 {
+    let fix = &case.log.gps[0];
+    f.predict(&imu_input(&case.log.imu[0], &case.log.imu[1]), 0.01)
+        .unwrap();
+    f.update(gps, &SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h))
+        .unwrap();
+    allocations(|| fly(&mut f, case, gps))
+}
+
 #[test]
-fn filter_steps_allocate_nothing_on_the_fixed_backend() {
+fn filter_steps_allocate_nothing_on_the_fixed_and_faer_backends() {
     let scenario = Scenario {
         duration_s: 3.0,
         ..Scenario::default()
@@ -102,36 +124,26 @@ fn filter_steps_allocate_nothing_on_the_fixed_backend() {
     );
 
     for engine in EngineKind::ALL {
-        let mut filter = Scenario {
+        let filter = Scenario {
             engine,
             ..scenario.clone()
         }
         .build_filter_at(x0, t0)
         .unwrap();
-        // The first update sizes the UKF's per-measurement scratch; from then on nothing
-        // allocates.
-        let fix = &case.log.gps[0];
-        filter
-            .update(&gps, &SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h))
-            .unwrap();
-        let n = match &mut filter {
-            InsFilter::Ekf(f) => allocations(|| fly(f, &case, &gps)),
-            InsFilter::Eskf(f) => allocations(|| fly(f, &case, &gps)),
-            InsFilter::Ukf(f) => allocations(|| fly(f, &case, &gps)),
-        };
-        assert_eq!(n, 0, "{engine:?}: {n} allocations in 1 s of flight");
+        for (backend, n) in [
+            (
+                "nalgebra-fixed",
+                count_on(filter.clone(), NalgebraFixed, &case, &gps),
+            ),
+            (
+                "faer",
+                count_on(filter.clone(), Faer::default(), &case, &gps),
+            ),
+        ] {
+            assert_eq!(
+                n, 0,
+                "{engine:?} on {backend}: {n} allocations in 1 s of flight"
+            );
+        }
     }
-
-    // faer too, once its scratch exists (the first predict and update size it).
-    let InsFilter::Ekf(f) = scenario.build_filter_at(x0, t0).unwrap() else {
-        unreachable!("the default engine is the EKF")
-    };
-    let mut f = f.with_backend(Faer::default());
-    let fix = &case.log.gps[0];
-    f.predict(&imu_input(&case.log.imu[0], &case.log.imu[1]), 0.01)
-        .unwrap();
-    f.update(&gps, &SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h))
-        .unwrap();
-    let n = allocations(|| fly(&mut f, &case, &gps));
-    assert_eq!(n, 0, "EKF on faer: {n} allocations in 1 s of flight");
 }

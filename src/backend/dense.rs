@@ -4,58 +4,55 @@ use nalgebra::{Cholesky, DMatrix, Dyn, SMatrix, SVector};
 
 use super::{symmetrize, Backend};
 
-/// Slots of the workspace (each kernel uses fixed slots, so shapes rarely change and the
-/// buffers are reused from step to step).
-const SLOTS: usize = 8;
+/// The most buffers the pool keeps.
+const MAX_POOL: usize = 64;
 
 /// nalgebra's dynamic algebra on backend-owned `DMatrix` workspaces: the engine's
 /// matrices are copied in, multiplied with `gemm` (which dispatches to matrixmultiply's
 /// blocked kernels above 5×5) and copied out.
 ///
-/// The workspaces are allocated on first use and kept; a clone copies them.
+/// The workspaces are a pool of buffers keyed by shape: each kernel takes what it needs
+/// and returns it, so the workspaces themselves are allocated once. `gemm` itself
+/// (matrixmultiply) still allocates its packing buffers inside every product: ≈ 2
+/// allocations per IMU step on the INS. A clone copies the pool.
 #[derive(Debug, Clone, Default)]
 pub struct NalgebraDynamic {
-    slots: Vec<DMatrix<f64>>,
+    pool: Vec<DMatrix<f64>>,
 }
 
 impl NalgebraDynamic {
-    /// Takes slot `i` out of the workspace, shaped `r×c` (contents unspecified).
-    fn take(&mut self, i: usize, r: usize, c: usize) -> DMatrix<f64> {
-        if self.slots.len() < SLOTS {
-            self.slots.resize_with(SLOTS, || DMatrix::zeros(0, 0));
-        }
-        let m = std::mem::replace(&mut self.slots[i], DMatrix::zeros(0, 0));
-        if m.shape() == (r, c) {
-            m
-        } else {
-            DMatrix::zeros(r, c)
+    /// Takes a buffer shaped `r×c` out of the pool (contents unspecified), allocating
+    /// only when the pool holds none of that shape.
+    fn take(&mut self, r: usize, c: usize) -> DMatrix<f64> {
+        match self.pool.iter().position(|m| m.shape() == (r, c)) {
+            Some(k) => self.pool.swap_remove(k),
+            None => DMatrix::zeros(r, c),
         }
     }
 
-    /// Takes slot `i` filled with `src`.
-    fn load<const R: usize, const C: usize>(
-        &mut self,
-        i: usize,
-        src: &SMatrix<f64, R, C>,
-    ) -> DMatrix<f64> {
-        let mut m = self.take(i, R, C);
+    /// Takes a buffer filled with `src`.
+    fn load<const R: usize, const C: usize>(&mut self, src: &SMatrix<f64, R, C>) -> DMatrix<f64> {
+        let mut m = self.take(R, C);
         m.copy_from_slice(src.as_slice());
         m
     }
 
-    /// Takes slot `i` filled with `srcᵀ`.
+    /// Takes a buffer filled with `srcᵀ`.
     fn load_transposed<const R: usize, const C: usize>(
         &mut self,
-        i: usize,
         src: &SMatrix<f64, R, C>,
     ) -> DMatrix<f64> {
-        let mut m = self.take(i, C, R);
+        let mut m = self.take(C, R);
         src.transpose_to(&mut m);
         m
     }
 
-    fn put(&mut self, i: usize, m: DMatrix<f64>) {
-        self.slots[i] = m;
+    /// Returns a buffer to the pool (bounded, so a caller that returns more than it took
+    /// cannot grow it without limit).
+    fn put(&mut self, m: DMatrix<f64>) {
+        if self.pool.len() < MAX_POOL {
+            self.pool.push(m);
+        }
     }
 }
 
@@ -72,16 +69,16 @@ impl Backend for NalgebraDynamic {
         p: &SMatrix<f64, K, K>,
         q: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
-        let a = self.load(0, phi);
-        let at = self.load_transposed(1, phi);
-        let b = self.load(2, p);
-        let mut t = self.take(3, K, K);
-        let mut out = self.load(4, q);
+        let a = self.load(phi);
+        let at = self.load_transposed(phi);
+        let b = self.load(p);
+        let mut t = self.take(K, K);
+        let mut out = self.load(q);
         t.gemm(1.0, &a, &b, 0.0);
         out.gemm(1.0, &t, &at, 1.0);
         let res = symmetrize(&store::<K, K>(&out));
-        for (i, m) in [a, at, b, t, out].into_iter().enumerate() {
-            self.put(i, m);
+        for m in [a, at, b, t, out] {
+            self.put(m);
         }
         res
     }
@@ -92,16 +89,16 @@ impl Backend for NalgebraDynamic {
         p: &SMatrix<f64, K, K>,
         r: &SMatrix<f64, M, M>,
     ) -> (SMatrix<f64, K, M>, SMatrix<f64, M, M>) {
-        let hm = self.load(0, h);
-        let ht = self.load_transposed(1, h);
-        let pm = self.load(2, p);
-        let mut ph = self.take(3, K, M);
-        let mut s = self.load(4, r);
+        let hm = self.load(h);
+        let ht = self.load_transposed(h);
+        let pm = self.load(p);
+        let mut ph = self.take(K, M);
+        let mut s = self.load(r);
         ph.gemm(1.0, &pm, &ht, 0.0);
         s.gemm(1.0, &hm, &ph, 1.0);
         let res = (store::<K, M>(&ph), symmetrize(&store::<M, M>(&s)));
-        for (i, m) in [hm, ht, pm, ph, s].into_iter().enumerate() {
-            self.put(i, m);
+        for m in [hm, ht, pm, ph, s] {
+            self.put(m);
         }
         res
     }
@@ -112,18 +109,18 @@ impl Backend for NalgebraDynamic {
         cross: &SMatrix<f64, K, M>,
         nu: &SVector<f64, M>,
     ) -> Option<(f64, SMatrix<f64, K, M>)> {
-        let sm = self.load(5, s);
+        let sm = self.load(s);
         // On failure the slot is simply rebuilt on the next call.
         let chol = Cholesky::<f64, Dyn>::new(sm)?;
-        let mut rhs = self.load_transposed(6, cross);
+        let mut rhs = self.load_transposed(cross);
         chol.solve_mut(&mut rhs);
-        let mut v = self.load(7, &SMatrix::<f64, M, 1>::from_column_slice(nu.as_slice()));
+        let mut v = self.load(&SMatrix::<f64, M, 1>::from_column_slice(nu.as_slice()));
         chol.solve_mut(&mut v);
         let nis = nu.dot(&SVector::<f64, M>::from_column_slice(v.as_slice()));
         let gain = store::<M, K>(&rhs).transpose();
-        self.put(5, chol.unpack_dirty());
-        self.put(6, rhs);
-        self.put(7, v);
+        self.put(chol.unpack_dirty());
+        self.put(rhs);
+        self.put(v);
         Some((nis, gain))
     }
 
@@ -134,32 +131,29 @@ impl Backend for NalgebraDynamic {
         p: &SMatrix<f64, K, K>,
         r: &SMatrix<f64, M, M>,
     ) -> SMatrix<f64, K, K> {
-        let w = self.load(0, gain);
-        let hm = self.load(1, h);
-        let pm = self.load(2, p);
-        let mut ikh = self.take(3, K, K);
+        let w = self.load(gain);
+        let hm = self.load(h);
+        let pm = self.load(p);
+        let mut ikh = self.take(K, K);
         ikh.fill_with_identity();
         ikh.gemm(-1.0, &w, &hm, 1.0);
-        let mut t = self.take(4, K, K);
+        let mut t = self.take(K, K);
         t.gemm(1.0, &ikh, &pm, 0.0);
-        let mut ikh_t = self.take(5, K, K);
+        let mut ikh_t = self.take(K, K);
         ikh.transpose_to(&mut ikh_t);
-        let mut out = self.take(6, K, K);
+        let mut out = self.take(K, K);
         out.gemm(1.0, &t, &ikh_t, 0.0);
         // + W R Wᵀ (K×M products: cheap).
         let wr = gain * r;
-        let mut wr_d = self.take(7, K, M);
+        let mut wr_d = self.take(K, M);
         wr_d.copy_from_slice(wr.as_slice());
         let wt = gain.transpose();
-        let mut wt_d = self.take(1, M, K);
+        let mut wt_d = self.take(M, K);
         wt_d.copy_from_slice(wt.as_slice());
         out.gemm(1.0, &wr_d, &wt_d, 1.0);
         let res = store::<K, K>(&out);
-        for (i, m) in [w, wt_d, pm, ikh, t, ikh_t, out, wr_d]
-            .into_iter()
-            .enumerate()
-        {
-            self.put(i, m);
+        for m in [w, hm, wt_d, pm, ikh, t, ikh_t, out, wr_d] {
+            self.put(m);
         }
         res
     }
@@ -170,13 +164,13 @@ impl Backend for NalgebraDynamic {
         ph: &SMatrix<f64, K, M>,
         p: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
-        let w = self.load(0, gain);
-        let pht = self.load_transposed(1, ph);
-        let mut out = self.load(2, p);
+        let w = self.load(gain);
+        let pht = self.load_transposed(ph);
+        let mut out = self.load(p);
         out.gemm(-1.0, &w, &pht, 1.0);
         let res = store::<K, K>(&out);
-        for (i, m) in [w, pht, out].into_iter().enumerate() {
-            self.put(i, m);
+        for m in [w, pht, out] {
+            self.put(m);
         }
         res
     }
@@ -187,13 +181,13 @@ impl Backend for NalgebraDynamic {
         gain: &SMatrix<f64, K, M>,
         s: &SMatrix<f64, M, M>,
     ) -> SMatrix<f64, K, K> {
-        let ws = self.load(0, &(gain * s));
-        let wt = self.load_transposed(1, gain);
-        let mut out = self.load(2, p);
+        let ws = self.load(&(gain * s));
+        let wt = self.load_transposed(gain);
+        let mut out = self.load(p);
         out.gemm(-1.0, &ws, &wt, 1.0);
         let res = store::<K, K>(&out);
-        for (i, m) in [ws, wt, out].into_iter().enumerate() {
-            self.put(i, m);
+        for m in [ws, wt, out] {
+            self.put(m);
         }
         res
     }
@@ -203,16 +197,16 @@ impl Backend for NalgebraDynamic {
         j: &SMatrix<f64, K, K>,
         p: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
-        let a = self.load(0, j);
-        let at = self.load_transposed(1, j);
-        let b = self.load(2, p);
-        let mut t = self.take(3, K, K);
-        let mut out = self.take(4, K, K);
+        let a = self.load(j);
+        let at = self.load_transposed(j);
+        let b = self.load(p);
+        let mut t = self.take(K, K);
+        let mut out = self.take(K, K);
         t.gemm(1.0, &a, &b, 0.0);
         out.gemm(1.0, &t, &at, 0.0);
         let res = store::<K, K>(&out);
-        for (i, m) in [a, at, b, t, out].into_iter().enumerate() {
-            self.put(i, m);
+        for m in [a, at, b, t, out] {
+            self.put(m);
         }
         res
     }
@@ -221,10 +215,10 @@ impl Backend for NalgebraDynamic {
         &mut self,
         p: &SMatrix<f64, K, K>,
     ) -> Option<SMatrix<f64, K, K>> {
-        let m = self.load(0, p);
+        let m = self.load(p);
         let l = Cholesky::<f64, Dyn>::new(m)?.unpack();
         let res = store::<K, K>(&l);
-        self.put(0, l);
+        self.put(l);
         Some(res)
     }
 
@@ -241,19 +235,19 @@ impl Backend for NalgebraDynamic {
             "weighted_outer: lengths differ"
         );
         let n = a.len();
-        let mut aw = self.take(0, K, n);
-        let mut bt = self.take(1, n, L);
+        let mut aw = self.take(K, n);
+        let mut bt = self.take(n, L);
         for (i, ((ai, bi), wi)) in a.iter().zip(b).zip(w).enumerate() {
             aw.column_mut(i).copy_from(&(ai * *wi));
             for (j, v) in bi.iter().enumerate() {
                 bt[(i, j)] = *v;
             }
         }
-        let mut out = self.take(2, K, L);
+        let mut out = self.take(K, L);
         out.gemm(1.0, &aw, &bt, 0.0);
         let res = store::<K, L>(&out);
-        for (i, m) in [aw, bt, out].into_iter().enumerate() {
-            self.put(i, m);
+        for m in [aw, bt, out] {
+            self.put(m);
         }
         res
     }

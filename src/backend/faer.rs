@@ -8,8 +8,8 @@ use nalgebra::{SMatrix, SVector};
 
 use super::{symmetrize, Backend};
 
-/// Workspace slots (see [`Faer::take`]).
-const SLOTS: usize = 4;
+/// The most buffers the pool keeps.
+const MAX_POOL: usize = 64;
 
 /// faer's dense kernels with `Par::Seq` (faer's default parallelism costs a fork/join of
 /// tens of µs per call, more than a whole kernel at filter sizes).
@@ -17,20 +17,20 @@ const SLOTS: usize = 4;
 /// The engine's `SMatrix` storage is column-major, so it is read in place through
 /// `MatRef` views and results are written in place through `MatMut` views; only
 /// intermediates live in backend-owned `Mat` buffers, and the Cholesky's scratch in a
-/// `MemBuffer`, allocated on first use and kept; a clone gets buffers of the same sizes.
-/// Slots are shared between kernels and re-created when a kernel needs another shape, so
-/// only a filter whose kernels agree on shapes (the EKF: checked by `tests/no_alloc.rs`)
-/// stops allocating after its first step; the UKF's sigma-point sums still allocate.
+/// `MemBuffer`. The buffers are a pool keyed by shape: each kernel takes what it needs and
+/// returns it, so once every shape a filter uses has been seen (its first predict and
+/// updates), a step allocates nothing, whatever the mix of kernels and measurement sizes.
+/// A clone gets the same buffers.
 #[derive(Default)]
 pub struct Faer {
-    slots: Vec<Mat<f64>>,
+    pool: Vec<Mat<f64>>,
     stack: Option<(usize, MemBuffer)>,
 }
 
 impl std::fmt::Debug for Faer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Faer")
-            .field("slots", &self.slots.len())
+            .field("pool", &self.pool.len())
             .finish()
     }
 }
@@ -38,7 +38,7 @@ impl std::fmt::Debug for Faer {
 impl Clone for Faer {
     fn clone(&self) -> Self {
         let mut copy = Self {
-            slots: self.slots.clone(),
+            pool: self.pool.clone(),
             stack: None,
         };
         if let Some((dim, _)) = &self.stack {
@@ -95,21 +95,25 @@ fn matmul(
 }
 
 impl Faer {
-    /// Takes slot `i` out, shaped `r×c` (contents unspecified).
-    fn take(&mut self, i: usize, r: usize, c: usize) -> Mat<f64> {
-        if self.slots.len() < SLOTS {
-            self.slots.resize_with(SLOTS, || Mat::zeros(0, 0));
-        }
-        let m = std::mem::replace(&mut self.slots[i], Mat::zeros(0, 0));
-        if m.nrows() == r && m.ncols() == c {
-            m
-        } else {
-            Mat::zeros(r, c)
+    /// Takes a buffer shaped `r×c` out of the pool (contents unspecified), allocating
+    /// only when the pool holds none of that shape.
+    fn take(&mut self, r: usize, c: usize) -> Mat<f64> {
+        match self
+            .pool
+            .iter()
+            .position(|m| m.nrows() == r && m.ncols() == c)
+        {
+            Some(k) => self.pool.swap_remove(k),
+            None => Mat::zeros(r, c),
         }
     }
 
-    fn put(&mut self, i: usize, m: Mat<f64>) {
-        self.slots[i] = m;
+    /// Returns a buffer to the pool (bounded, so a caller that returns more than it took
+    /// cannot grow it without limit).
+    fn put(&mut self, m: Mat<f64>) {
+        if self.pool.len() < MAX_POOL {
+            self.pool.push(m);
+        }
     }
 
     /// The Cholesky scratch for dimension `n` (kept; grown when a larger `n` comes).
@@ -150,7 +154,7 @@ impl Backend for Faer {
         p: &SMatrix<f64, K, K>,
         q: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
-        let mut t = self.take(0, K, K);
+        let mut t = self.take(K, K);
         matmul(
             t.as_mut(),
             Accum::Replace,
@@ -168,7 +172,7 @@ impl Backend for Faer {
             1.0,
             Par::Seq,
         );
-        self.put(0, t);
+        self.put(t);
         symmetrize(&out)
     }
 
@@ -210,7 +214,7 @@ impl Backend for Faer {
             return None;
         }
         // One solve for [Cᵀ | ν] (M × (K+1)).
-        let mut rhs = self.take(1, M, K + 1);
+        let mut rhs = self.take(M, K + 1);
         for i in 0..M {
             for j in 0..K {
                 rhs[(i, j)] = cross[(j, i)];
@@ -221,7 +225,7 @@ impl Backend for Faer {
         clean_upper_state();
         let gain = SMatrix::<f64, K, M>::from_fn(|j, i| rhs[(i, j)]);
         let nis = (0..M).map(|i| nu[i] * rhs[(i, K)]).sum();
-        self.put(1, rhs);
+        self.put(rhs);
         Some((nis, gain))
     }
 
@@ -232,7 +236,7 @@ impl Backend for Faer {
         p: &SMatrix<f64, K, K>,
         r: &SMatrix<f64, M, M>,
     ) -> SMatrix<f64, K, K> {
-        let mut ikh = self.take(0, K, K);
+        let mut ikh = self.take(K, K);
         ikh.fill(0.0);
         for i in 0..K {
             ikh[(i, i)] = 1.0;
@@ -245,7 +249,7 @@ impl Backend for Faer {
             -1.0,
             Par::Seq,
         );
-        let mut t = self.take(2, K, K);
+        let mut t = self.take(K, K);
         matmul(
             t.as_mut(),
             Accum::Replace,
@@ -272,8 +276,8 @@ impl Backend for Faer {
             1.0,
             Par::Seq,
         );
-        self.put(0, ikh);
-        self.put(2, t);
+        self.put(ikh);
+        self.put(t);
         out
     }
 
@@ -319,7 +323,7 @@ impl Backend for Faer {
         j: &SMatrix<f64, K, K>,
         p: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
-        let mut t = self.take(0, K, K);
+        let mut t = self.take(K, K);
         matmul(t.as_mut(), Accum::Replace, view(j), view(p), 1.0, Par::Seq);
         let mut out = SMatrix::<f64, K, K>::zeros();
         matmul(
@@ -330,7 +334,7 @@ impl Backend for Faer {
             1.0,
             Par::Seq,
         );
-        self.put(0, t);
+        self.put(t);
         out
     }
 
@@ -363,8 +367,8 @@ impl Backend for Faer {
             "weighted_outer: lengths differ"
         );
         let n = a.len();
-        let mut aw = self.take(0, K, n);
-        let mut bm = self.take(3, L, n);
+        let mut aw = self.take(K, n);
+        let mut bm = self.take(L, n);
         for (i, ((ai, bi), wi)) in a.iter().zip(b).zip(w).enumerate() {
             for k in 0..K {
                 aw[(k, i)] = ai[k] * *wi;
@@ -382,8 +386,8 @@ impl Backend for Faer {
             1.0,
             Par::Seq,
         );
-        self.put(0, aw);
-        self.put(3, bm);
+        self.put(aw);
+        self.put(bm);
         out
     }
 }

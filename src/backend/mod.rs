@@ -15,9 +15,8 @@
 //! - `Faer` (cargo feature `faer`, off by default; the crate's own tests and benches turn
 //!   it on through a dev-dependency on themselves): faer's `matmul` and in-place Cholesky,
 //!   always `Par::Seq`, reading the engine's matrices in place through `MatRef` views and
-//!   writing into preallocated scratch. Its slots are shared between kernels, so a filter
-//!   whose kernels ask for different shapes (the UKF; alternating measurement sizes)
-//!   re-creates some every step: only the EKF on faer is checked allocation-free.
+//!   writing into a pool of scratch buffers keyed by shape: after the first predict and
+//!   update, a step allocates nothing (`tests/no_alloc.rs`, every engine).
 //!
 //! A backend owns only scratch: it is not serialised (a restored filter rebuilds it on
 //! first use), and cloning a filter clones the workspace. Results agree
