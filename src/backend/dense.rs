@@ -2,10 +2,7 @@
 
 use nalgebra::{Cholesky, DMatrix, Dyn, SMatrix, SVector};
 
-use super::{symmetrize, Backend};
-
-/// The most buffers the pool keeps.
-const MAX_POOL: usize = 64;
+use super::{check_outer_lengths, symmetrize, Backend, Pool};
 
 /// nalgebra's dynamic algebra on backend-owned `DMatrix` workspaces: the engine's
 /// matrices are copied in, multiplied with `gemm` (which dispatches to matrixmultiply's
@@ -17,17 +14,15 @@ const MAX_POOL: usize = 64;
 /// allocations per IMU step on the INS. A clone copies the pool.
 #[derive(Debug, Clone, Default)]
 pub struct NalgebraDynamic {
-    pool: Vec<DMatrix<f64>>,
+    pool: Pool<DMatrix<f64>>,
 }
 
 impl NalgebraDynamic {
     /// Takes a buffer shaped `r×c` out of the pool (contents unspecified), allocating
     /// only when the pool holds none of that shape.
     fn take(&mut self, r: usize, c: usize) -> DMatrix<f64> {
-        match self.pool.iter().position(|m| m.shape() == (r, c)) {
-            Some(k) => self.pool.swap_remove(k),
-            None => DMatrix::zeros(r, c),
-        }
+        self.pool
+            .take((r, c), |m| m.shape(), || DMatrix::zeros(r, c))
     }
 
     /// Takes a buffer filled with `src`.
@@ -47,12 +42,8 @@ impl NalgebraDynamic {
         m
     }
 
-    /// Returns a buffer to the pool (bounded, so a caller that returns more than it took
-    /// cannot grow it without limit).
     fn put(&mut self, m: DMatrix<f64>) {
-        if self.pool.len() < MAX_POOL {
-            self.pool.push(m);
-        }
+        self.pool.put(m);
     }
 }
 
@@ -228,12 +219,7 @@ impl Backend for NalgebraDynamic {
         b: &[SVector<f64, L>],
         w: &[f64],
     ) -> SMatrix<f64, K, L> {
-        // An engine invariant (one weight per sigma point), not data: a mismatch would
-        // leave stale scratch columns in the sum.
-        assert!(
-            a.len() == b.len() && a.len() == w.len(),
-            "weighted_outer: lengths differ"
-        );
+        check_outer_lengths(a.len(), b.len(), w.len());
         let n = a.len();
         let mut aw = self.take(K, n);
         let mut bt = self.take(n, L);

@@ -6,10 +6,7 @@ use faer::linalg::matmul::matmul as faer_matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use nalgebra::{SMatrix, SVector};
 
-use super::{symmetrize, Backend};
-
-/// The most buffers the pool keeps.
-const MAX_POOL: usize = 64;
+use super::{check_outer_lengths, symmetrize, Backend, Pool};
 
 /// faer's dense kernels with `Par::Seq` (faer's default parallelism costs a fork/join of
 /// tens of µs per call, more than a whole kernel at filter sizes).
@@ -23,7 +20,7 @@ const MAX_POOL: usize = 64;
 /// A clone gets the same buffers.
 #[derive(Default)]
 pub struct Faer {
-    pool: Vec<Mat<f64>>,
+    pool: Pool<Mat<f64>>,
     stack: Option<(usize, MemBuffer)>,
 }
 
@@ -98,22 +95,12 @@ impl Faer {
     /// Takes a buffer shaped `r×c` out of the pool (contents unspecified), allocating
     /// only when the pool holds none of that shape.
     fn take(&mut self, r: usize, c: usize) -> Mat<f64> {
-        match self
-            .pool
-            .iter()
-            .position(|m| m.nrows() == r && m.ncols() == c)
-        {
-            Some(k) => self.pool.swap_remove(k),
-            None => Mat::zeros(r, c),
-        }
+        let shape = |m: &Mat<f64>| (m.nrows(), m.ncols());
+        self.pool.take((r, c), shape, || Mat::zeros(r, c))
     }
 
-    /// Returns a buffer to the pool (bounded, so a caller that returns more than it took
-    /// cannot grow it without limit).
     fn put(&mut self, m: Mat<f64>) {
-        if self.pool.len() < MAX_POOL {
-            self.pool.push(m);
-        }
+        self.pool.put(m);
     }
 
     /// The Cholesky scratch for dimension `n` (kept; grown when a larger `n` comes).
@@ -360,12 +347,7 @@ impl Backend for Faer {
         b: &[SVector<f64, L>],
         w: &[f64],
     ) -> SMatrix<f64, K, L> {
-        // An engine invariant (one weight per sigma point), not data: a mismatch would
-        // leave stale scratch columns in the sum.
-        assert!(
-            a.len() == b.len() && a.len() == w.len(),
-            "weighted_outer: lengths differ"
-        );
+        check_outer_lengths(a.len(), b.len(), w.len());
         let n = a.len();
         let mut aw = self.take(K, n);
         let mut bm = self.take(L, n);

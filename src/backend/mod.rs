@@ -150,3 +150,56 @@ pub trait Backend: Clone + std::fmt::Debug + Default + Send + Sync + 'static {
 pub(crate) fn symmetrize<const K: usize>(a: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
     (a + a.transpose()) * 0.5
 }
+
+/// The scratch buffers of a heap backend, reused by shape: a kernel takes what it needs and
+/// puts it back, so after a filter's first steps no kernel allocates a buffer.
+#[derive(Debug, Clone)]
+pub(crate) struct Pool<M> {
+    bufs: Vec<M>,
+}
+
+impl<M> Default for Pool<M> {
+    fn default() -> Self {
+        Self { bufs: Vec::new() }
+    }
+}
+
+impl<M> Pool<M> {
+    /// The most buffers kept, so a caller that returns more than it took cannot grow the
+    /// pool without limit.
+    const MAX: usize = 64;
+
+    /// A buffer of `shape` (`shape_of` reads a buffer's), or a new one from `make`.
+    pub(crate) fn take(
+        &mut self,
+        shape: (usize, usize),
+        shape_of: impl Fn(&M) -> (usize, usize),
+        make: impl FnOnce() -> M,
+    ) -> M {
+        match self.bufs.iter().position(|m| shape_of(m) == shape) {
+            Some(k) => self.bufs.swap_remove(k),
+            None => make(),
+        }
+    }
+
+    /// Returns a buffer.
+    pub(crate) fn put(&mut self, m: M) {
+        if self.bufs.len() < Self::MAX {
+            self.bufs.push(m);
+        }
+    }
+
+    /// Buffers held.
+    pub(crate) fn len(&self) -> usize {
+        self.bufs.len()
+    }
+}
+
+/// `weighted_outer`'s precondition, an engine invariant (one weight per sigma point), not
+/// data: a mismatch would sum stale or missing columns.
+pub(crate) fn check_outer_lengths(a: usize, b: usize, w: usize) {
+    assert!(
+        a == b && a == w,
+        "weighted_outer: lengths differ ({a}, {b}, {w})"
+    );
+}

@@ -3,7 +3,7 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use super::{symmetrize, Backend};
+use super::{check_outer_lengths, symmetrize, Backend};
 
 /// nalgebra's fixed-size (`SMatrix`) algebra: no heap, no scratch. The default backend
 /// and the fastest for small states (see BENCHMARKS.md).
@@ -108,6 +108,7 @@ impl Backend for NalgebraFixed {
         // In-place rank-1 updates (`ger`): one pass over the K×L entries per point, where
         // `out += a bᵀ · w` made two temporaries and three passes (measured: a third of a
         // UKF predict on the INS).
+        check_outer_lengths(a.len(), b.len(), w.len());
         let mut out = SMatrix::<f64, K, L>::zeros();
         for ((ai, bi), wi) in a.iter().zip(b).zip(w) {
             out.ger(*wi, ai, bi, 1.0);
