@@ -147,7 +147,7 @@ pub fn run_campaign<O: Observer + ?Sized>(
                 RowSample {
                     nees,
                     block_nees,
-                    nis: accepted_nis(&r.run.innovations),
+                    nis: r.run.accepted_nis(),
                     label: r.label,
                     metrics: r.metrics,
                 }
@@ -178,14 +178,6 @@ pub fn run_campaign<O: Observer + ?Sized>(
         wall_time_s: campaign.wall_time.as_secs_f64(),
         rows,
     })
-}
-
-fn accepted_nis(innovations: &[fusekit::Innovation<NZ>]) -> Vec<f64> {
-    innovations
-        .iter()
-        .filter(|i| i.accepted)
-        .map(|i| i.nis)
-        .collect()
 }
 
 /// Reduces one row over the runs (all samples of the same label).

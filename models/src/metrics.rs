@@ -170,12 +170,7 @@ pub fn run_metrics(
     });
     let (lo, hi) = (chi2_quantile(0.025, NE), chi2_quantile(0.975, NE));
     let nees: Vec<f64> = errors.iter().filter_map(|e| e.nees).collect();
-    let accepted: Vec<f64> = run
-        .innovations
-        .iter()
-        .filter(|i| i.accepted)
-        .map(|i| i.nis)
-        .collect();
+    let accepted = run.accepted_nis();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     RunMetrics {
         velocity: BlockSummary::of(errors.iter().map(|e| e.velocity)),

@@ -789,6 +789,15 @@ impl FilterRun {
     pub fn rejected(&self) -> usize {
         self.innovations.iter().filter(|i| !i.accepted).count()
     }
+
+    /// The NIS of every accepted GPS update, in order.
+    pub fn accepted_nis(&self) -> Vec<f64> {
+        self.innovations
+            .iter()
+            .filter(|i| i.accepted)
+            .map(|i| i.nis)
+            .collect()
+    }
 }
 
 /// Feeds IMU samples (and, if given, GPS fixes) to `filter` up to time `t_end`, recording

@@ -26,9 +26,7 @@ pub struct Faer {
 
 impl std::fmt::Debug for Faer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Faer")
-            .field("pool", &self.pool.len())
-            .finish()
+        f.debug_struct("Faer").field("pool", &self.pool).finish()
     }
 }
 

@@ -153,7 +153,7 @@ pub(crate) fn symmetrize<const K: usize>(a: &SMatrix<f64, K, K>) -> SMatrix<f64,
 
 /// The scratch buffers of a heap backend, reused by shape: a kernel takes what it needs and
 /// puts it back, so after a filter's first steps no kernel allocates a buffer.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub(crate) struct Pool<M> {
     bufs: Vec<M>,
 }
@@ -188,10 +188,14 @@ impl<M> Pool<M> {
             self.bufs.push(m);
         }
     }
+}
 
-    /// Buffers held.
-    pub(crate) fn len(&self) -> usize {
-        self.bufs.len()
+/// The number of buffers, not their contents.
+impl<M> std::fmt::Debug for Pool<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pool")
+            .field("buffers", &self.bufs.len())
+            .finish()
     }
 }
 
