@@ -53,11 +53,8 @@ pub enum FilterError {
 pub type Result<T> = std::result::Result<T, FilterError>;
 
 /// Returns `NonFinite { what, index }` for the first non-finite element of `values`.
-pub(crate) fn check_finite<'a>(
-    what: &'static str,
-    values: impl IntoIterator<Item = &'a f64>,
-) -> Result<()> {
-    match values.into_iter().position(|v| !v.is_finite()) {
+pub(crate) fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
         Some(index) => Err(FilterError::NonFinite { what, index }),
         None => Ok(()),
     }
@@ -65,15 +62,21 @@ pub(crate) fn check_finite<'a>(
 
 /// Returns `Overflow { what }` when the squared norm of `values` is not finite (and
 /// `NonFinite` first if an entry is): finite values can still be unusable.
-pub(crate) fn check_bounded<'a>(
-    what: &'static str,
-    values: impl IntoIterator<Item = &'a f64> + Clone,
-) -> Result<()> {
-    check_finite(what, values.clone())?;
-    let squared: f64 = values.into_iter().map(|v| v * v).sum();
-    if squared.is_finite() {
-        Ok(())
-    } else {
-        Err(FilterError::Overflow { what })
+///
+/// One pass in the common case: a finite sum of squares means every entry is finite.
+pub(crate) fn check_bounded(what: &'static str, values: &[f64]) -> Result<()> {
+    // Four partial sums let the compiler vectorise (a float sum is not reassociated).
+    let mut partial = [0.0f64; 4];
+    let chunks = values.chunks_exact(4);
+    let tail: f64 = chunks.remainder().iter().map(|v| v * v).sum();
+    for c in chunks {
+        for (s, v) in partial.iter_mut().zip(c) {
+            *s += v * v;
+        }
     }
+    if (partial.iter().sum::<f64>() + tail).is_finite() {
+        return Ok(());
+    }
+    check_finite(what, values)?;
+    Err(FilterError::Overflow { what })
 }

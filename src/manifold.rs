@@ -6,7 +6,7 @@
 //! operations are generic over the scalar so that engines differentiate through them:
 //! error-state Jacobians come from autodiff through `⊞`, never by hand.
 
-use nalgebra::{SMatrix, SVector, Vector3, Vector4};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 
 use crate::autodiff::jacobian;
 use crate::dual::Dual;
@@ -30,6 +30,13 @@ pub trait StateSpace<const N: usize, const D: usize> {
 
     /// Projects a state back onto the manifold (e.g. renormalises a quaternion).
     fn normalize(&self, _x: &mut SVector<f64, N>) {}
+
+    /// `∂[(x + ε) ⊟ x]/∂ε` at `ε = 0` (`D×N`): how an ambient perturbation reads in the
+    /// tangent space, i.e. [`chart_jacobian`] from [`Euclidean`] to this space. Autodiff
+    /// through `⊟` with `N` lanes; a space may use fewer (same bits).
+    fn tangent_of_ambient(&self, x: &SVector<f64, N>) -> SMatrix<f64, D, N> {
+        chart_jacobian(&Euclidean, self, x)
+    }
 }
 
 /// The Euclidean space ℝᴺ.
@@ -95,6 +102,25 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
             out[AT + k] = dtheta[k];
         }
         out
+    }
+
+    /// The Euclidean rows are the identity; only the quaternion block is differentiated
+    /// (four lanes instead of `N`).
+    fn tangent_of_ambient(&self, x: &SVector<f64, N>) -> SMatrix<f64, D, N> {
+        let mut j = SMatrix::<f64, D, N>::zeros();
+        for i in 0..AT {
+            j[(i, i)] = 1.0;
+        }
+        for i in AT + 4..N {
+            j[(i - 1, i)] = 1.0;
+        }
+        let q = Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]);
+        let (_, block) = jacobian(&q, |qd| {
+            let qx = quat_normalize(&lift::<Dual<4>, 4>(&q));
+            quat_log(&quat_mul(&quat_conj(&qx), &quat_normalize(qd)))
+        });
+        j.fixed_view_mut::<3, 4>(AT, AT).copy_from(&block);
+        j
     }
 
     fn normalize(&self, x: &mut SVector<f64, N>) {
@@ -173,6 +199,38 @@ pub fn quat_mul<S: Scalar>(a: &Vector4<S>, b: &Vector4<S>) -> Vector4<S> {
     )
 }
 
+/// `q ⊗ [0, w]`: the product with a pure quaternion (a rate or a small rotation vector),
+/// without the products by its zero scalar part.
+pub fn quat_mul_pure<S: Scalar>(q: &Vector4<S>, w: &Vector3<S>) -> Vector4<S> {
+    Vector4::new(
+        -(q[1] * w[0] + q[2] * w[1] + q[3] * w[2]),
+        q[0] * w[0] + q[2] * w[2] - q[3] * w[1],
+        q[0] * w[1] - q[1] * w[2] + q[3] * w[0],
+        q[0] * w[2] + q[1] * w[1] - q[2] * w[0],
+    )
+}
+
+/// `m v` for a 3×3 matrix (a rotation, in model code), written out: nalgebra's general
+/// product runs a `gemv` that multiplies by `α = 1` and `β` in the scalar's own
+/// arithmetic, which with dual numbers costs a pass over every derivative lane each
+/// (measured: 29 % of the instructions of the INS model in its Jacobians).
+pub fn rotate<S: Scalar>(m: &Matrix3<S>, v: &Vector3<S>) -> Vector3<S> {
+    Vector3::new(
+        m[(0, 0)] * v[0] + m[(0, 1)] * v[1] + m[(0, 2)] * v[2],
+        m[(1, 0)] * v[0] + m[(1, 1)] * v[1] + m[(1, 2)] * v[2],
+        m[(2, 0)] * v[0] + m[(2, 1)] * v[1] + m[(2, 2)] * v[2],
+    )
+}
+
+/// `mᵀ v` for a 3×3 matrix, written out (see [`rotate`]).
+pub fn rotate_transposed<S: Scalar>(m: &Matrix3<S>, v: &Vector3<S>) -> Vector3<S> {
+    Vector3::new(
+        m[(0, 0)] * v[0] + m[(1, 0)] * v[1] + m[(2, 0)] * v[2],
+        m[(0, 1)] * v[0] + m[(1, 1)] * v[1] + m[(2, 1)] * v[2],
+        m[(0, 2)] * v[0] + m[(1, 2)] * v[1] + m[(2, 2)] * v[2],
+    )
+}
+
 /// Conjugate (the inverse of a unit quaternion).
 pub fn quat_conj<S: Scalar>(q: &Vector4<S>) -> Vector4<S> {
     Vector4::new(q[0], -q[1], -q[2], -q[3])
@@ -223,17 +281,19 @@ pub fn quat_log<S: Scalar>(q: &Vector4<S>) -> Vector3<S> {
 /// source frame to its target frame, e.g. body → NED).
 pub fn quat_to_dcm<S: Scalar>(q: &Vector4<S>) -> nalgebra::Matrix3<S> {
     let (a, b, c, d) = (q[0], q[1], q[2], q[3]);
-    let two = S::from_f64(2.0);
+    let (aa, bb, cc, dd) = (a * a, b * b, c * c, d * d);
+    let (ab, ac, ad) = (a * b, a * c, a * d);
+    let (bc, bd, cd) = (b * c, b * d, c * d);
     nalgebra::Matrix3::new(
-        a * a + b * b - c * c - d * d,
-        two * (b * c - a * d),
-        two * (b * d + a * c),
-        two * (b * c + a * d),
-        a * a - b * b + c * c - d * d,
-        two * (c * d - a * b),
-        two * (b * d - a * c),
-        two * (c * d + a * b),
-        a * a - b * b - c * c + d * d,
+        aa + bb - cc - dd,
+        (bc - ad) * 2.0,
+        (bd + ac) * 2.0,
+        (bc + ad) * 2.0,
+        aa - bb + cc - dd,
+        (cd - ab) * 2.0,
+        (bd - ac) * 2.0,
+        (cd + ab) * 2.0,
+        aa - bb - cc + dd,
     )
 }
 
@@ -265,6 +325,31 @@ mod tests {
         assert!((back - d).norm() < 1e-12);
         let qy = Vector4::new(y[1], y[2], y[3], y[4]);
         assert!((qy.norm() - 1.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn quaternion_tangent_of_ambient_is_the_chart_jacobian() {
+        let sp = QuaternionBlock::<2, 8, 7>;
+        let q = quat_exp(&Vector3::new(0.4, 0.1, -0.7)) * 1.01;
+        let x = SVector::<f64, 8>::from_column_slice(&[1.0, 2.0, q[0], q[1], q[2], q[3], 3.0, 4.0]);
+        let want: SMatrix<f64, 7, 8> = chart_jacobian(&Euclidean, &sp, &x);
+        assert_eq!(sp.tangent_of_ambient(&x), want);
+    }
+
+    #[test]
+    fn written_out_rotations_are_the_matrix_products() {
+        let m = Matrix3::new(0.1, -0.4, 0.9, 0.3, 0.5, -0.2, -0.7, 0.6, 0.8);
+        let v = Vector3::new(1.5, -0.25, 0.75);
+        assert!((rotate(&m, &v) - m * v).amax() < 1e-15);
+        assert!((rotate_transposed(&m, &v) - m.transpose() * v).amax() < 1e-15);
+    }
+
+    #[test]
+    fn pure_product_is_the_hamilton_product() {
+        let q = Vector4::new(0.3, -0.5, 0.7, 0.2);
+        let w = Vector3::new(1.5, -0.25, 0.75);
+        let full = quat_mul(&q, &Vector4::new(0.0, w[0], w[1], w[2]));
+        assert!((quat_mul_pure(&q, &w) - full).amax() < 1e-15);
     }
 
     #[test]

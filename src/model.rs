@@ -110,6 +110,21 @@ pub trait Propagator<const N: usize, const U: usize> {
 
     /// How Φ is formed from the Jacobian of [`Propagator::linearization_map`].
     fn transition(&self) -> Transition;
+
+    /// The continuous rate `f(x, u, t)` when the linearisation map is the Euler step
+    /// `x + f(x, u, t)Δt` (the series transitions), else `None` (the default).
+    ///
+    /// Engines in the ambient chart then differentiate `f` alone and form `FΔT` and
+    /// `Φ₁ = I + FΔT` in f64: the same bits as differentiating the Euler map, without
+    /// carrying the `x +` and `·Δt` through every derivative lane.
+    fn linearization_rate<S: Scalar>(
+        &self,
+        _x: &SVector<S, N>,
+        _u: &SVector<S, U>,
+        _t: f64,
+    ) -> Option<SVector<S, N>> {
+        None
+    }
 }
 
 /// A continuous model discretised by an [`Integrator`], with a [`Transition`] policy.
@@ -211,6 +226,18 @@ impl<M: ProcessModel<N, U>, const N: usize, const U: usize> Propagator<N, U> for
 
     fn transition(&self) -> Transition {
         self.transition
+    }
+
+    fn linearization_rate<S: Scalar>(
+        &self,
+        x: &SVector<S, N>,
+        u: &SVector<S, U>,
+        t: f64,
+    ) -> Option<SVector<S, N>> {
+        match self.transition {
+            Transition::ExactStep => None,
+            _ => Some(self.model.derivative(x, u, t)),
+        }
     }
 }
 

@@ -27,15 +27,69 @@ pub const SOMIGLIANA_K: f64 = 0.001_931_852_652_41;
 /// `m = ω² a² b / GM`.
 pub const GRAVITY_M: f64 = 0.003_449_786_506_84;
 
+/// The latitude terms the INS equations share, computed once per model evaluation: one
+/// `sin_cos` and one square root serve the radii, normal gravity, and the earth and
+/// transport rates (with dual numbers each elementary function costs a pass over every
+/// derivative lane, so sharing them is most of a Jacobian's cost saved).
+#[derive(Debug, Clone, Copy)]
+pub struct Latitude<S> {
+    /// `sin φ`.
+    pub sin: S,
+    /// `cos φ`.
+    pub cos: S,
+    /// `W = √(1 − e² sin² φ)`.
+    pub w: S,
+    /// Prime-vertical radius `R_N = a / W` (m).
+    pub rn: S,
+    /// Meridian radius `R_M = a (1 − e²) / W³` (m).
+    pub rm: S,
+}
+
+impl<S: Scalar> Latitude<S> {
+    /// The terms at latitude `lat` (rad).
+    pub fn new(lat: S) -> Self {
+        let (sin, cos) = lat.sin_cos();
+        let w2 = S::one() - sin * sin * ECCENTRICITY_SQ;
+        let w = w2.sqrt();
+        let inv_w = S::one() / w;
+        let rn = inv_w * SEMI_MAJOR_AXIS;
+        let rm = inv_w * inv_w * inv_w * (SEMI_MAJOR_AXIS * (1.0 - ECCENTRICITY_SQ));
+        Self {
+            sin,
+            cos,
+            w,
+            rn,
+            rm,
+        }
+    }
+
+    /// WGS-84 normal gravity (m/s²) at ellipsoidal height `h` (m): see [`normal_gravity`].
+    pub fn gravity(&self, h: S) -> S {
+        let s2 = self.sin * self.sin;
+        let g0 = (s2 * SOMIGLIANA_K + 1.0) * GAMMA_EQUATOR / self.w;
+        let a = SEMI_MAJOR_AXIS;
+        let lin = (s2 * (-2.0 * FLATTENING) + (1.0 + FLATTENING + GRAVITY_M)) * (2.0 / a);
+        g0 * (S::one() - lin * h + h * h * (3.0 / (a * a)))
+    }
+
+    /// Earth rate in NED: see [`earth_rate_ned`].
+    pub fn earth_rate(&self) -> Vector3<S> {
+        Vector3::new(self.cos * EARTH_RATE, S::zero(), self.sin * -EARTH_RATE)
+    }
+
+    /// Transport rate of the NED frame at height `h` and NED velocity `v`: see
+    /// [`transport_rate_ned`].
+    pub fn transport_rate(&self, h: S, v_ned: &Vector3<S>) -> Vector3<S> {
+        let east = v_ned[1] / (self.rn + h);
+        Vector3::new(east, -v_ned[0] / (self.rm + h), -east * self.sin / self.cos)
+    }
+}
+
 /// Radii of curvature `(R_N, R_M)` at latitude `lat` (rad): prime vertical (east–west)
 /// and meridian (north–south), eqs. 8–9 of the paper.
 pub fn radii<S: Scalar>(lat: S) -> (S, S) {
-    let s = lat.sin();
-    let w2 = S::one() - s * s * ECCENTRICITY_SQ;
-    let w = w2.sqrt();
-    let rn = S::from_f64(SEMI_MAJOR_AXIS) / w;
-    let rm = S::from_f64(SEMI_MAJOR_AXIS * (1.0 - ECCENTRICITY_SQ)) / (w2 * w);
-    (rn, rm)
+    let l = Latitude::new(lat);
+    (l.rn, l.rm)
 }
 
 /// WGS-84 normal gravity magnitude (m/s²) at latitude `lat` (rad) and ellipsoidal height
@@ -43,29 +97,18 @@ pub fn radii<S: Scalar>(lat: S) -> (S, S) {
 /// centrifugal acceleration of the earth's rotation, and points along the ellipsoid normal
 /// (down in NED).
 pub fn normal_gravity<S: Scalar>(lat: S, h: S) -> S {
-    let s2 = lat.sin() * lat.sin();
-    let g0 = (s2 * SOMIGLIANA_K + 1.0) * GAMMA_EQUATOR / (S::one() - s2 * ECCENTRICITY_SQ).sqrt();
-    let a = SEMI_MAJOR_AXIS;
-    let lin = (S::from_f64(1.0 + FLATTENING + GRAVITY_M) - s2 * (2.0 * FLATTENING)) * (2.0 / a);
-    g0 * (S::one() - lin * h + h * h * (3.0 / (a * a)))
+    Latitude::new(lat).gravity(h)
 }
 
 /// Earth rate in NED, `ω_ie^n = ω_ie [cos φ, 0, −sin φ]` (eqs. 5–6).
 pub fn earth_rate_ned<S: Scalar>(lat: S) -> Vector3<S> {
-    let (s, c) = lat.sin_cos();
-    Vector3::new(c * EARTH_RATE, S::zero(), -s * EARTH_RATE)
+    Latitude::new(lat).earth_rate()
 }
 
 /// Transport rate of the NED frame, `ω_en^n = [v_E/(R_N+h), −v_N/(R_M+h), −v_E tan φ/(R_N+h)]`
 /// (erratum 2: the paper's eq. 4 is garbled).
 pub fn transport_rate_ned<S: Scalar>(lat: S, h: S, v_ned: &Vector3<S>) -> Vector3<S> {
-    let (rn, rm) = radii(lat);
-    let rn_h = rn + h;
-    Vector3::new(
-        v_ned[1] / rn_h,
-        -v_ned[0] / (rm + h),
-        -v_ned[1] * lat.tan() / rn_h,
-    )
+    Latitude::new(lat).transport_rate(h, v_ned)
 }
 
 /// Rotation matrix from ECEF to NED at geodetic `lat`, `lon` (rad), eq. 6.

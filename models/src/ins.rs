@@ -10,12 +10,12 @@
 //! autodiff. Its state space is [`InsSpace`]: Euclidean but for the quaternion, whose
 //! tangent is a body-frame rotation vector (15 tangent coordinates).
 
-use fusekit::manifold::{quat_mul, QuaternionBlock};
+use fusekit::manifold::{quat_mul_pure, rotate, rotate_transposed, QuaternionBlock};
 use fusekit::{MeasurementModel, ProcessModel, Scalar};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
-use crate::earth::{earth_rate_ned, normal_gravity, radii, transport_rate_ned};
+use crate::earth::{radii, Latitude};
 
 /// Ambient state size.
 pub const NX: usize = 16;
@@ -50,7 +50,8 @@ impl Ins {
     /// norm direction stays decoupled from velocity in F).
     pub fn dcm<S: Scalar>(x: &SVector<S, NX>) -> Matrix3<S> {
         let q = quaternion(x);
-        fusekit::manifold::quat_to_dcm(&q) / q.dot(&q)
+        let inv_norm2 = S::one() / q.dot(&q);
+        fusekit::manifold::quat_to_dcm(&q).map(|c| c * inv_norm2)
     }
 }
 
@@ -80,24 +81,22 @@ impl ProcessModel<NX, NU> for Ins {
         );
 
         let c_bn = Ins::dcm(x);
-        let w_ie = earth_rate_ned(lat);
-        let w_en = transport_rate_ned(lat, h, &v);
-        let g = Vector3::new(S::zero(), S::zero(), normal_gravity(lat, h));
+        let geo = Latitude::new(lat);
+        let w_ie = geo.earth_rate();
+        let w_en = geo.transport_rate(h, &v);
 
         // Erratum 1: gravity added, rotation term −(2ω_ie + ω_en) × v.
-        let v_dot = c_bn * f_b - (w_ie * S::from_f64(2.0) + w_en).cross(&v) + g;
+        let mut v_dot = rotate(&c_bn, &f_b) - (w_ie + w_ie + w_en).cross(&v);
+        v_dot[2] += geo.gravity(h);
 
-        let (rn, rm) = radii(lat);
-        let lat_dot = v[0] / (rm + h);
-        let lon_dot = v[1] / ((rn + h) * lat.cos());
+        // φ̇ = v_N/(R_M+h) = −ω_en,E;  λ̇ = v_E/((R_N+h) cos φ) = ω_en,N / cos φ.
+        let lat_dot = -w_en[1];
+        let lon_dot = w_en[0] / geo.cos;
         let h_dot = -v[2];
 
         // q̇ = ½ q ⊗ [0, ω_nb], ω_nb = ω_ib − C_n2b (ω_ie + ω_en)  (eqs. 12–13)
-        let w_nb = w_ib - c_bn.transpose() * (w_ie + w_en);
-        let q_dot = quat_mul(
-            &quaternion(x),
-            &Vector4::new(S::zero(), w_nb[0], w_nb[1], w_nb[2]),
-        ) * S::from_f64(0.5);
+        let w_nb = w_ib - rotate_transposed(&c_bn, &(w_ie + w_en));
+        let q_dot = quat_mul_pure(&quaternion(x), &w_nb).map(|c| c * 0.5);
 
         let mut dx = SVector::<S, NX>::zeros();
         dx[VEL] = v_dot[0];

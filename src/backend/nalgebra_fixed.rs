@@ -7,6 +7,10 @@ use super::{check_outer_lengths, symmetrize, Backend};
 
 /// nalgebra's fixed-size (`SMatrix`) algebra: no heap, no scratch. The default backend
 /// and the fastest for small states (see BENCHMARKS.md).
+///
+/// Its sandwiches (`ΦPΦᵀ`, the Joseph form, `JPJᵀ`) skip the exact zeros of the outer
+/// factor ([`sparse_sandwich`]): navigation filters' transition matrices are mostly zero
+/// (the INS's Φ has ≈ 95 non-zeros of 256 in flight), so the product costs what its non-zeros cost.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct NalgebraFixed;
 
@@ -20,8 +24,7 @@ impl Backend for NalgebraFixed {
         p: &SMatrix<f64, K, K>,
         q: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
-        let a = phi * p * phi.transpose() + q;
-        symmetrize(&a)
+        symmetrize(&(sparse_sandwich(phi, p) + q))
     }
 
     #[inline]
@@ -58,7 +61,7 @@ impl Backend for NalgebraFixed {
         r: &SMatrix<f64, M, M>,
     ) -> SMatrix<f64, K, K> {
         let ikh = SMatrix::<f64, K, K>::identity() - gain * h;
-        ikh * p * ikh.transpose() + gain * r * gain.transpose()
+        sparse_sandwich(&ikh, p) + gain * r * gain.transpose()
     }
 
     #[inline]
@@ -87,7 +90,7 @@ impl Backend for NalgebraFixed {
         j: &SMatrix<f64, K, K>,
         p: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
-        j * p * j.transpose()
+        sparse_sandwich(j, p)
     }
 
     #[inline]
@@ -114,5 +117,73 @@ impl Backend for NalgebraFixed {
             out.ger(*wi, ai, bi, 1.0);
         }
         out
+    }
+}
+
+/// `A P Aᵀ` (`R×R`) for a symmetric `P` (`C×C`), skipping the exact zeros of `A`. (For
+/// a non-symmetric `P` it returns `(A P Aᵀ)ᵀ`: the symmetric part is the same.)
+///
+/// Two passes of column updates over the non-zeros of `A`: `M = P Aᵀ`, column `i` being
+/// `Σₖ A[i,k] P[:,k]`; then, `A M` being symmetric, its column `i` is `Σₖ A[i,k] Mᵀ[:,k]`.
+/// Each zero saves a length-`C` and a length-`R` update; an `A` more than half full goes
+/// to nalgebra's dense product instead. Skipped terms are exact zeros (`0·x`), so the sums
+/// are those of the dense product up to order, unless `P` holds infinities or NaNs (a
+/// skipped `0·∞` does not poison the result; the engines reject such covariances anyway).
+/// The result is symmetric to round-off; callers symmetrise.
+pub fn sparse_sandwich<const R: usize, const C: usize>(
+    a: &SMatrix<f64, R, C>,
+    p: &SMatrix<f64, C, C>,
+) -> SMatrix<f64, R, R> {
+    // Past half full, nalgebra's dense product (register-blocked) is faster.
+    if 2 * a.as_slice().iter().filter(|v| **v != 0.0).count() > R * C {
+        return a * p * a.transpose();
+    }
+    let m: SMatrix<f64, C, R> = sparse_rows_times(a, p);
+    sparse_rows_times(a, &m.transpose())
+}
+
+/// `B Aᵀ` (`L×R`) for `A` (`R×C`) and `B` (`L×C`): column `i` is `Σₖ A[i,k] B[:,k]`,
+/// accumulated in registers over the non-zeros of row `i` of `A`.
+#[inline(always)]
+fn sparse_rows_times<const R: usize, const C: usize, const L: usize>(
+    a: &SMatrix<f64, R, C>,
+    b: &SMatrix<f64, L, C>,
+) -> SMatrix<f64, L, R> {
+    let mut out = SMatrix::<f64, L, R>::zeros();
+    let bs = b.as_slice();
+    for i in 0..R {
+        let mut acc = [0.0; L];
+        for k in 0..C {
+            let aik = a[(i, k)];
+            if aik != 0.0 {
+                let col = &bs[k * L..][..L];
+                for (y, x) in acc.iter_mut().zip(col) {
+                    *y += aik * x;
+                }
+            }
+        }
+        out.as_mut_slice()[i * L..][..L].copy_from_slice(&acc);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Against the dense product, for a dense and a mostly-zero non-square factor.
+    #[test]
+    fn sparse_sandwich_equals_the_dense_product() {
+        let b = SMatrix::<f64, 7, 7>::from_fn(|r, c| ((r * 5 + c * 3) % 11) as f64 / 11.0 - 0.4);
+        let p = b * b.transpose() + SMatrix::identity();
+        let dense = SMatrix::<f64, 5, 7>::from_fn(|r, c| ((r * 7 + c * 13) % 17) as f64 - 8.0);
+        let sparse = dense.map(|v| if v.abs() < 5.0 { 0.0 } else { v });
+        assert!(sparse.iter().filter(|v| **v == 0.0).count() > 15);
+        for a in [dense, sparse] {
+            let want = a * p * a.transpose();
+            let got = sparse_sandwich(&a, &p);
+            let err = (got - want).amax() / want.amax();
+            assert!(err < 1e-14, "relative error {err:e}");
+        }
     }
 }

@@ -7,7 +7,7 @@ use super::linearize::{process_noise, step_jacobians};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
-use crate::backend::{Backend, NalgebraFixed};
+use crate::backend::{sparse_sandwich, symmetrize, Backend, NalgebraFixed};
 use crate::dual::Dual;
 use crate::error::{check_bounded, check_finite, FilterError, Result};
 use crate::manifold::{chart_jacobian, Euclidean, StateSpace};
@@ -114,8 +114,8 @@ where
         noise: ProcessNoise<U, D>,
         t0: f64,
     ) -> Result<Self> {
-        check_finite("initial state", x0.iter())?;
-        check_finite("initial covariance", p0.iter())?;
+        check_finite("initial state", x0.as_slice())?;
+        check_finite("initial covariance", p0.as_slice())?;
         if !t0.is_finite() {
             return Err(FilterError::InvalidConfig {
                 what: format!("initial time {t0} is not finite"),
@@ -232,7 +232,7 @@ where
         if !(dt.is_finite() && dt >= 0.0) {
             return Err(FilterError::InvalidStep { dt });
         }
-        check_finite("input u", u.iter())?;
+        check_finite("input u", u.as_slice())?;
         if dt == 0.0 {
             return Ok(());
         }
@@ -240,8 +240,8 @@ where
         let (phi, g) = step_jacobians(&self.propagator, &self.chart, &self.x, u, self.t, dt);
         let q = process_noise(&self.noise, &self.space, &self.chart, &self.x, &g, dt);
         let p = self.backend.propagate(&phi, &self.p, &q);
-        check_bounded("predicted state", x.iter())?;
-        check_bounded("predicted covariance", p.iter())?;
+        check_bounded("predicted state", x.as_slice())?;
+        check_bounded("predicted covariance", p.as_slice())?;
         if self.config.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
@@ -266,15 +266,15 @@ where
     where
         H: MeasurementModel<N, M>,
     {
-        check_finite("measurement z", z.iter())?;
+        check_finite("measurement z", z.as_slice())?;
         let r = model.noise();
-        check_finite("measurement noise R", r.iter())?;
+        check_finite("measurement noise R", r.as_slice())?;
         let (zhat, h) = jacobian(&SVector::<f64, K>::zeros(), |d| {
             model.measure(&self.chart.plus(&lift::<Dual<K>, N>(&self.x), d))
         });
-        check_finite("predicted measurement", zhat.iter())?;
+        check_finite("predicted measurement", zhat.as_slice())?;
         let nu = model.residual(z, &zhat);
-        check_finite("innovation", nu.iter())?;
+        check_finite("innovation", nu.as_slice())?;
         let (ph, s) = self.backend.innovation(&h, &self.p, &r);
         let (nis, gain) =
             self.backend
@@ -311,8 +311,8 @@ where
             p = self.backend.sandwich(&reset, &p);
         }
         p = (p + p.transpose()) * 0.5;
-        check_bounded("updated state", x.iter())?;
-        check_bounded("updated covariance", p.iter())?;
+        check_bounded("updated state", x.as_slice())?;
+        check_bounded("updated covariance", p.as_slice())?;
         if self.config.normalization != Normalization::Never {
             self.space.normalize(&mut x);
         }
@@ -368,6 +368,11 @@ where
     C: StateSpace<N, K>,
     Sp: StateSpace<N, D>,
 {
-    let j: SMatrix<f64, D, K> = chart_jacobian(chart, space, x);
-    j * p * j.transpose()
+    let j: SMatrix<f64, D, K> = if C::EUCLIDEAN && K == N {
+        let j = space.tangent_of_ambient(x);
+        SMatrix::from_fn(|r, c| j[(r, c)])
+    } else {
+        chart_jacobian(chart, space, x)
+    };
+    symmetrize(&sparse_sandwich(&j, p))
 }

@@ -3,6 +3,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use crate::autodiff::jacobian;
+use crate::backend::sparse_sandwich;
 use crate::dual::Dual;
 use crate::engine::{InputNoiseScaling, ProcessNoise};
 use crate::manifold::{chart_jacobian, StateSpace};
@@ -26,6 +27,11 @@ where
     P: Propagator<N, U>,
     C: StateSpace<N, K>,
 {
+    if C::EUCLIDEAN && K == N {
+        if let Some((a, g)) = euler_jacobians(propagator, x, u, t, dt) {
+            return (series_transition(propagator.transition(), a), g);
+        }
+    }
     let phi = if C::EUCLIDEAN && K == N {
         // Fast path, same bits: `x ⊞ δ` seeds `x` directly, and `⊟ center` subtracts a
         // constant (its derivative parts are zero), so Φ is the map's derivative parts.
@@ -43,13 +49,44 @@ where
     let g = input_jacobian_in_chart(propagator, chart, x, u, t, dt);
     let phi = match propagator.transition() {
         Transition::FirstOrder | Transition::ExactStep => phi,
-        Transition::SecondOrder => {
-            let a = phi - SMatrix::<f64, K, K>::identity();
-            phi + a * a * 0.5
-        }
-        Transition::Exponential => expm(&(phi - SMatrix::<f64, K, K>::identity())),
+        series => series_transition(series, phi - SMatrix::<f64, K, K>::identity()),
     };
     (phi, g)
+}
+
+/// Φ from `A = Φ₁ − I` (`FΔT` for the series transitions; the whole step's Jacobian less
+/// the identity for [`Transition::ExactStep`]).
+fn series_transition<const K: usize>(
+    transition: Transition,
+    a: SMatrix<f64, K, K>,
+) -> SMatrix<f64, K, K> {
+    match transition {
+        Transition::FirstOrder | Transition::ExactStep => a + SMatrix::<f64, K, K>::identity(),
+        Transition::SecondOrder => a + SMatrix::<f64, K, K>::identity() + a * a * 0.5,
+        Transition::Exponential => expm(&a),
+    }
+}
+
+/// `A = FΔT` and `G = (∂f/∂u)ΔT` in the ambient chart from the propagator's
+/// [`Propagator::linearization_rate`], when it has one: two autodiff passes through `f`
+/// alone (the Euler map's `x +` and `·ΔT` would otherwise ride along in every lane).
+fn euler_jacobians<P, const N: usize, const K: usize, const U: usize>(
+    propagator: &P,
+    x: &SVector<f64, N>,
+    u: &SVector<f64, U>,
+    t: f64,
+    dt: f64,
+) -> Option<(SMatrix<f64, K, K>, SMatrix<f64, K, U>)>
+where
+    P: Propagator<N, U>,
+{
+    let seeded = SVector::<Dual<K>, N>::from_fn(|i, _| Dual::variable(x[i], i));
+    let rate = propagator.linearization_rate(&seeded, &lift(u), t)?;
+    let a = SMatrix::<f64, K, K>::from_fn(|r, c| rate[r].eps[c] * dt);
+    let seeded = SVector::<Dual<U>, U>::from_fn(|i, _| Dual::variable(u[i], i));
+    let rate = propagator.linearization_rate(&lift(x), &seeded, t)?;
+    let g = SMatrix::<f64, K, U>::from_fn(|r, c| rate[r].eps[c] * dt);
+    Some((a, g))
 }
 
 /// `G = ∂x⁺/∂u` (`K×U`) of one step in chart `C` around `x` (what [`step_jacobians`]
@@ -95,7 +132,7 @@ where
 {
     let mut q = SMatrix::<f64, K, K>::zeros();
     if let Some(w) = &noise.input {
-        q += g * w * g.transpose();
+        q += sparse_sandwich(g, w);
         if noise.scaling == InputNoiseScaling::Dt {
             q /= dt;
         }
@@ -103,10 +140,10 @@ where
     if noise.additive_density.is_some() || noise.per_step.is_some() {
         let l: SMatrix<f64, K, D> = chart_jacobian(space, chart, x);
         if let Some(qc) = &noise.additive_density {
-            q += l * qc * l.transpose() * dt;
+            q += sparse_sandwich(&l, qc) * dt;
         }
         if let Some(qd) = &noise.per_step {
-            q += l * qd * l.transpose();
+            q += sparse_sandwich(&l, qd);
         }
     }
     q

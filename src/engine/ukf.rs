@@ -233,8 +233,8 @@ where
         noise: ProcessNoise<U, D>,
         t0: f64,
     ) -> Result<Self> {
-        check_finite("initial state", x0.iter())?;
-        check_finite("initial covariance", p0.iter())?;
+        check_finite("initial state", x0.as_slice())?;
+        check_finite("initial covariance", p0.as_slice())?;
         if !t0.is_finite() {
             return Err(FilterError::InvalidConfig {
                 what: format!("initial time {t0} is not finite"),
@@ -341,7 +341,7 @@ where
                 which: "state covariance P",
             });
         };
-        check_finite("state covariance P", sym.iter())?;
+        check_finite("state covariance P", sym.as_slice())?;
         let level = (sym.trace() / D as f64).abs().max(f64::MIN_POSITIVE);
         let mut eps = 1e-12;
         for _ in 0..max_tries {
@@ -429,7 +429,7 @@ where
         if !(dt.is_finite() && dt >= 0.0) {
             return Err(FilterError::InvalidStep { dt });
         }
-        check_finite("input u", u.iter())?;
+        check_finite("input u", u.as_slice())?;
         if dt == 0.0 {
             return Ok(());
         }
@@ -456,8 +456,8 @@ where
             input_jacobian_in_chart(&self.propagator, &self.space, &x0, u, self.t, dt);
         p += process_noise(&self.noise, &self.space, &self.space, &x0, &g, dt);
         p = symmetrize(&p);
-        check_bounded("predicted state", x.iter())?;
-        check_bounded("predicted covariance", p.iter())?;
+        check_bounded("predicted state", x.as_slice())?;
+        check_bounded("predicted covariance", p.as_slice())?;
         if self.config.kalman.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
@@ -483,9 +483,9 @@ where
     where
         H: MeasurementModel<N, M>,
     {
-        check_finite("measurement z", z.iter())?;
+        check_finite("measurement z", z.as_slice())?;
         let r = model.noise();
-        check_finite("measurement noise R", r.iter())?;
+        check_finite("measurement noise R", r.as_slice())?;
         let (x0, p0) = (self.x, self.p);
         let repaired = self.draw(&x0, &p0)?;
         let w = self
@@ -494,7 +494,7 @@ where
             .expect("weights are set at construction");
         // Predicted measurements, averaged through the residual (angle-safe).
         let z_ref = model.measure(&x0);
-        check_finite("predicted measurement", z_ref.iter())?;
+        check_finite("predicted measurement", z_ref.as_slice())?;
         let (zs, zdev) = self.measurements.get::<M>(self.points.len());
         let mut zbar_offset = SVector::<f64, M>::zeros();
         for ((pt, wm), zi) in self.points.iter().zip(&w.mean).zip(zs.iter_mut()) {
@@ -512,7 +512,7 @@ where
         let pxz: SMatrix<f64, D, M> = self.backend.weighted_outer(&self.deviations, zdev, &w.cov);
         // ν = z ⊟ ẑ with ẑ = z_ref + offset.
         let nu = model.residual(z, &z_ref) - zbar_offset;
-        check_finite("innovation", nu.iter())?;
+        check_finite("innovation", nu.as_slice())?;
         let (nis, gain) =
             self.backend
                 .gain(&s, &pxz, &nu)
@@ -545,8 +545,8 @@ where
             p = self.backend.sandwich(&reset, &p);
         }
         p = symmetrize(&p);
-        check_bounded("updated state", x.iter())?;
-        check_bounded("updated covariance", p.iter())?;
+        check_bounded("updated state", x.as_slice())?;
+        check_bounded("updated covariance", p.as_slice())?;
         if self.config.kalman.normalization != Normalization::Never {
             self.space.normalize(&mut x);
         }

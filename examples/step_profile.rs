@@ -1,0 +1,61 @@
+//! # One filter step, repeated: a harness for instruction-count profiles
+//!
+//! Warms a filter on the first 10 s of the default RD-08 flight, then runs `steps` IMU
+//! predicts (each on a fresh clone of the warmed filter) and prints the mean wall time.
+//! Wall time on a shared machine is noisy; instruction counts are not. The difference of
+//! two callgrind runs is the cost of `steps` predicts alone (BENCHMARKS.md):
+//!
+//! ```text
+//! cargo build --release --example step_profile
+//! valgrind --tool=callgrind --callgrind-out-file=cg.0 target/release/examples/step_profile 0 ekf
+//! valgrind --tool=callgrind --callgrind-out-file=cg.1 target/release/examples/step_profile 2000 ekf
+//! callgrind_annotate cg.0 | head; callgrind_annotate cg.1 | head   # (total₁ − total₀) / 2000
+//! ```
+
+use fusekit::Filter;
+use fusekit_models::rocket::Rocket;
+use fusekit_models::scenario::{imu_input, run_filter, EngineKind, Scenario};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let steps: usize = args
+        .next()
+        .map(|a| a.parse())
+        .transpose()?
+        .unwrap_or(20_000);
+    let engine: EngineKind = args
+        .next()
+        .map(|a| a.parse())
+        .transpose()?
+        .unwrap_or_default();
+    let scenario = Scenario {
+        engine,
+        ..Scenario::default()
+    };
+    let case = scenario.sense(scenario.fly(&Rocket::rd08()?)?)?;
+    let imu = &case.log.imu;
+    let k = 1000;
+    let mut filter =
+        scenario.build_filter_at(scenario.initial_estimate(&case.truth[0]), imu[0].t)?;
+    run_filter(
+        &mut filter,
+        imu,
+        Some(&case.log.gps),
+        &scenario.gps_model(),
+        imu[k].t,
+    )?;
+    let u = imu_input(&imu[k], &imu[k + 1]);
+    let mut checksum = 0.0;
+    let start = std::time::Instant::now();
+    for _ in 0..steps {
+        let mut f = filter.clone();
+        f.predict(std::hint::black_box(&u), 0.01)?;
+        checksum += f.estimate()[0];
+    }
+    let per_step = start.elapsed().as_secs_f64() / steps.max(1) as f64;
+    println!(
+        "{engine:?}: {steps} predicts, {:.3} µs each (clone included; checksum {checksum:.6})",
+        per_step * 1e6
+    );
+    Ok(())
+}
