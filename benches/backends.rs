@@ -198,11 +198,13 @@ fn ins_engines<B: Backend>(c: &mut Criterion, ins: &Ins16, backend: B) {
 }
 
 /// The pieces of one EKF predict on the INS, timed alone (criterion stands in for a
-/// profiler): the model in f64 and in `Dual<16>`, the two autodiff Jacobians (Φ through the
-/// Euler map, G through the input), the RK4 step, `Q = G W Gᵀ` and the covariance kernel.
+/// profiler): the model in f64 and in `Dual<16>`, the two autodiff Jacobians of the model
+/// (F, forming Φ = I + FΔT, and the input Jacobian G), the RK4 step, `Q = G W Gᵀ` and the
+/// covariance kernel.
 fn ins_predict_pieces(c: &mut Criterion, ins: &Ins16) {
     use fusekit::autodiff::{jacobian, seed};
-    use fusekit::model::{euler_step, rk4_step};
+    use fusekit::backend::sparse_sandwich;
+    use fusekit::model::rk4_step;
     use fusekit::scalar::lift;
     use fusekit::{Dual, ProcessModel};
     let (f, u, _) = ins.warmed();
@@ -225,18 +227,24 @@ fn ins_predict_pieces(c: &mut Criterion, ins: &Ins16) {
     g.bench_function("rk4_f64", |b| {
         b.iter(|| rk4_step(&Ins, black_box(&x), black_box(&u), t, dt))
     });
+    // What the EKF does for Φ = I + FΔT and G = (∂f/∂u)ΔT: the Jacobians of f alone
+    // (`Propagator::linearization_rate`), then Φ formed in f64.
     g.bench_function("phi_jacobian_dual16", |b| {
-        b.iter(|| jacobian(black_box(&x), |xd| euler_step(&Ins, xd, &lift(&u), t, dt)))
+        b.iter(|| {
+            let (_, f) = jacobian(black_box(&x), |xd| Ins.derivative(xd, &lift(&u), t));
+            SMatrix::<f64, NX, NX>::identity() + f * dt
+        })
     });
     g.bench_function("g_jacobian_dual6", |b| {
-        b.iter(|| jacobian(black_box(&u), |ud| euler_step(&Ins, &lift(&x), ud, t, dt)))
+        b.iter(|| jacobian(black_box(&u), |ud| Ins.derivative(&lift(&x), ud, t)).1 * dt)
     });
-    let (_, gm) = jacobian(&u, |ud| euler_step(&Ins, &lift(&x), ud, t, dt));
+    let gm = jacobian(&u, |ud| Ins.derivative(&lift(&x), ud, t)).1 * dt;
     g.bench_function("q_gwgt", |b| {
-        b.iter(|| black_box(&gm) * black_box(&w) * gm.transpose())
+        b.iter(|| sparse_sandwich(black_box(&gm), black_box(&w)))
     });
-    let (_, phi) = jacobian(&x, |xd| euler_step(&Ins, xd, &lift(&u), t, dt));
-    let q = gm * w * gm.transpose();
+    let phi = SMatrix::<f64, NX, NX>::identity()
+        + jacobian(&x, |xd| Ins.derivative(xd, &lift(&u), t)).1 * dt;
+    let q = sparse_sandwich(&gm, &w);
     g.bench_function("propagate_fixed", |b| {
         let mut be = NalgebraFixed;
         b.iter(|| be.propagate(black_box(&phi), black_box(&p), black_box(&q)))
