@@ -104,9 +104,15 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         out
     }
 
-    /// The Euclidean rows are the identity; only the quaternion block is differentiated
-    /// (four lanes instead of `N`).
+    /// The Euclidean rows are the identity; only the quaternion's four lanes are seeded
+    /// through `⊟` (instead of `N`).
     fn tangent_of_ambient(&self, x: &SVector<f64, N>) -> SMatrix<f64, D, N> {
+        let base = lift::<Dual<4>, N>(x);
+        let mut moved = base;
+        for k in 0..4 {
+            moved[AT + k] = Dual::variable(x[AT + k], k);
+        }
+        let d = self.minus(&moved, &base);
         let mut j = SMatrix::<f64, D, N>::zeros();
         for i in 0..AT {
             j[(i, i)] = 1.0;
@@ -114,12 +120,11 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         for i in AT + 4..N {
             j[(i - 1, i)] = 1.0;
         }
-        let q = Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]);
-        let (_, block) = jacobian(&q, |qd| {
-            let qx = quat_normalize(&lift::<Dual<4>, 4>(&q));
-            quat_log(&quat_mul(&quat_conj(&qx), &quat_normalize(qd)))
-        });
-        j.fixed_view_mut::<3, 4>(AT, AT).copy_from(&block);
+        for r in 0..3 {
+            for k in 0..4 {
+                j[(AT + r, AT + k)] = d[AT + r].eps[k];
+            }
+        }
         j
     }
 

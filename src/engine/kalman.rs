@@ -310,7 +310,7 @@ where
             });
             p = self.backend.sandwich(&reset, &p);
         }
-        p = (p + p.transpose()) * 0.5;
+        p = symmetrize(&p);
         check_bounded("updated state", x.as_slice())?;
         check_bounded("updated covariance", p.as_slice())?;
         if self.config.normalization != Normalization::Never {
