@@ -1,7 +1,8 @@
 //! # One filter step, repeated: a harness for instruction-count profiles
 //!
 //! Warms a filter on the first 10 s of the default RD-08 flight, then runs `steps` IMU
-//! predicts (each on a fresh clone of the warmed filter) and prints the mean wall time.
+//! predicts (each on a fresh clone of the warmed filter) in batches of 500 and prints the
+//! median and the fastest batch's wall time per predict.
 //! Wall time on a shared machine is noisy; instruction counts are not. The difference of
 //! two callgrind runs is the cost of `steps` predicts alone (BENCHMARKS.md):
 //!
@@ -45,17 +46,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         imu[k].t,
     )?;
     let u = imu_input(&imu[k], &imu[k + 1]);
+    // Batches of 500 predicts: the median and the fastest batch (the machine is shared;
+    // the fastest batch is the least disturbed one, for A/B comparisons).
     let mut checksum = 0.0;
-    let start = std::time::Instant::now();
-    for _ in 0..steps {
-        let mut f = filter.clone();
-        f.predict(std::hint::black_box(&u), 0.01)?;
-        checksum += f.estimate()[0];
+    let mut batches = Vec::new();
+    let mut done = 0;
+    while done < steps {
+        let n = (steps - done).min(500);
+        let start = std::time::Instant::now();
+        for _ in 0..n {
+            let mut f = filter.clone();
+            f.predict(std::hint::black_box(&u), 0.01)?;
+            checksum += f.estimate()[0];
+        }
+        batches.push(start.elapsed().as_secs_f64() / n as f64 * 1e6);
+        done += n;
     }
-    let per_step = start.elapsed().as_secs_f64() / steps.max(1) as f64;
+    batches.sort_by(f64::total_cmp);
+    let (median, fastest) = match batches.as_slice() {
+        [] => (0.0, 0.0),
+        b => (b[b.len() / 2], b[0]),
+    };
     println!(
-        "{engine:?}: {steps} predicts, {:.3} µs each (clone included; checksum {checksum:.6})",
-        per_step * 1e6
+        "{engine:?}: {steps} predicts, {median:.3} µs each (median batch; fastest {fastest:.3}; \
+         clone included; checksum {checksum:.6})"
     );
     Ok(())
 }

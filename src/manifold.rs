@@ -161,8 +161,8 @@ where
 
 /// The weighted mean of `points` on the manifold (the Karcher / Fréchet mean for
 /// non-negative weights): starting from the point of largest weight, iterate
-/// `μ ← μ ⊞ Σ wᵢ (χᵢ ⊟ μ)` until the step is below 1e-13 (at most 50 iterations). Weights
-/// should sum to 1; negative weights (e.g. a Merwe centre) are allowed.
+/// `μ ← μ ⊞ Σ wᵢ (χᵢ ⊟ μ)` to convergence ([`karcher_mean`]). Weights should sum to 1;
+/// negative weights (e.g. a Merwe centre) are allowed.
 ///
 /// For quaternions this is a rotation mean, not an average of components.
 pub fn weighted_mean<Sp, const N: usize, const D: usize>(
@@ -178,18 +178,46 @@ where
         .enumerate()
         .max_by(|a, b| a.1.total_cmp(b.1))
         .map_or(0, |(i, _)| i);
-    let Some(mut mu) = points.get(start).copied() else {
-        return SVector::zeros();
-    };
-    for _ in 0..50 {
+    match points.get(start) {
+        Some(mu) => karcher_mean(space, points, weights, *mu),
+        None => SVector::zeros(),
+    }
+}
+
+/// [`weighted_mean`] from a given starting point (a sigma-point set's centre, say).
+///
+/// Iterates `μ ← μ ⊞ Σ wᵢ (χᵢ ⊟ μ)` (at most 50 times) until the step is below 1e-13, or
+/// the rate of the last two steps predicts the next one below 1e-13 (the iteration
+/// converges linearly, at a rate of the order of the points' squared spread), or the step
+/// stopped shrinking: the round-off floor of coordinates far from zero (a height in
+/// metres carries ≈ 1e-12 of round-off in each `⊟`, above any absolute tolerance). The
+/// first step is left out of both tests: it carries the Euclidean coordinates' whole
+/// correction (they converge in one step), not the manifold part's rate.
+pub fn karcher_mean<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    points: &[SVector<f64, N>],
+    weights: &[f64],
+    start: SVector<f64, N>,
+) -> SVector<f64, N>
+where
+    Sp: StateSpace<N, D> + ?Sized,
+{
+    const TOLERANCE: f64 = 1e-13;
+    let mut mu = start;
+    let mut last: Option<f64> = None;
+    for k in 0..50 {
         let mut step = SVector::<f64, D>::zeros();
         for (pt, w) in points.iter().zip(weights) {
             step += space.minus(pt, &mu) * *w;
         }
         mu = space.plus(&mu, &step);
-        if step.amax() < 1e-13 {
+        let size = step.amax();
+        let done = size < TOLERANCE
+            || last.is_some_and(|last| size >= last || size * size < TOLERANCE * last);
+        if done {
             break;
         }
+        last = (k > 0).then_some(size);
     }
     mu
 }
@@ -330,6 +358,54 @@ mod tests {
         assert!((back - d).norm() < 1e-12);
         let qy = Vector4::new(y[1], y[2], y[3], y[4]);
         assert!((qy.norm() - 1.0).abs() < 1e-14);
+    }
+
+    /// A space that counts its `⊟` calls (`karcher_mean`'s iterations × points).
+    struct Counting(std::cell::Cell<usize>);
+    impl StateSpace<6, 5> for Counting {
+        fn plus<S: Scalar>(&self, x: &SVector<S, 6>, d: &SVector<S, 5>) -> SVector<S, 6> {
+            QuaternionBlock::<1, 6, 5>.plus(x, d)
+        }
+        fn minus<S: Scalar>(&self, y: &SVector<S, 6>, x: &SVector<S, 6>) -> SVector<S, 5> {
+            self.0.set(self.0.get() + 1);
+            QuaternionBlock::<1, 6, 5>.minus(y, x)
+        }
+    }
+
+    #[test]
+    fn karcher_mean_converges_and_stops_at_the_round_off_floor() {
+        // Sigma-like points around a state whose Euclidean coordinates are far from zero
+        // (a height of 12 km: ≈ 2e-12 of round-off per `⊟`, above the 1e-13 tolerance,
+        // which once kept the iteration going for all 50 rounds).
+        let sp = Counting(std::cell::Cell::new(0));
+        let q = quat_exp(&Vector3::new(0.4, 0.1, -0.7));
+        let x = SVector::<f64, 6>::from_column_slice(&[12_345.678, q[0], q[1], q[2], q[3], 5e4]);
+        let mut points = vec![x];
+        for i in 0..5 {
+            let mut d = SVector::<f64, 5>::zeros();
+            d[i] = if i == 0 || i == 4 { 3.7 } else { 0.3 };
+            points.push(sp.plus(&x, &d));
+            points.push(sp.plus(&x, &(-d * 0.8)));
+        }
+        let weights = vec![1.0 / 11.0; 11];
+        let mu = karcher_mean(&sp, &points, &weights, x);
+        let rounds = sp.0.get() / points.len();
+        assert!(rounds <= 8, "{rounds} iterations");
+        // The Karcher condition Σ wᵢ (χᵢ ⊟ μ) = 0 holds to round-off.
+        let residual = points
+            .iter()
+            .zip(&weights)
+            .fold(SVector::<f64, 5>::zeros(), |acc, (p, w)| {
+                acc + sp.minus(p, &mu) * *w
+            });
+        assert!(residual.fixed_rows::<3>(1).amax() < 1e-13, "{residual}");
+        assert!(
+            residual[0].abs() < 1e-10 && residual[4].abs() < 1e-10,
+            "{residual}"
+        );
+        // The Euclidean coordinates are the weighted arithmetic means.
+        let h: f64 = points.iter().zip(&weights).map(|(p, w)| p[0] * w).sum();
+        assert!((mu[0] - h).abs() < 1e-10, "{} vs {h}", mu[0]);
     }
 
     #[test]

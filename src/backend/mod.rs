@@ -199,6 +199,16 @@ impl<M> std::fmt::Debug for Pool<M> {
     }
 }
 
+/// Runs `f` compiled for the widest vector instructions of this CPU (pulp's run-time
+/// dispatch: AVX2 where the CPU has it, else the x86-64 baseline's SSE2). `f`'s loops
+/// over fixed-length columns then run 4 lanes wide instead of 2. The arithmetic is the
+/// same operations in the same order on every path (no fused multiply-add), so the
+/// results are the same bits on every CPU.
+#[inline(always)]
+pub(crate) fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+    pulp::Arch::new().dispatch(f)
+}
+
 /// `weighted_outer`'s precondition, an engine invariant (one weight per sigma point), not
 /// data: a mismatch would sum stale or missing columns.
 pub(crate) fn check_outer_lengths(a: usize, b: usize, w: usize) {

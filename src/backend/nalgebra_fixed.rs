@@ -3,7 +3,7 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use super::{check_outer_lengths, symmetrize, Backend};
+use super::{check_outer_lengths, symmetrize, vectorized, Backend};
 
 /// nalgebra's fixed-size (`SMatrix`) algebra: no heap, no scratch. The default backend
 /// and the fastest for small states (see BENCHMARKS.md).
@@ -108,63 +108,99 @@ impl Backend for NalgebraFixed {
         b: &[SVector<f64, L>],
         w: &[f64],
     ) -> SMatrix<f64, K, L> {
-        // In-place rank-1 updates (`ger`): one pass over the K×L entries per point, where
-        // `out += a bᵀ · w` made two temporaries and three passes (measured: a third of a
-        // UKF predict on the INS).
+        // Column by column, accumulated in registers over the points: one pass over the
+        // K×L entries in all (nalgebra's `ger` per point made one per point, and
+        // `out += a bᵀ · w` two temporaries and three passes).
         check_outer_lengths(a.len(), b.len(), w.len());
-        let mut out = SMatrix::<f64, K, L>::zeros();
-        for ((ai, bi), wi) in a.iter().zip(b).zip(w) {
-            out.ger(*wi, ai, bi, 1.0);
-        }
-        out
+        vectorized(
+            #[inline(always)]
+            || {
+                let mut out = SMatrix::<f64, K, L>::zeros();
+                for l in 0..L {
+                    let mut acc = [0.0; K];
+                    for ((ai, bi), wi) in a.iter().zip(b).zip(w) {
+                        let c = wi * bi[l];
+                        for (y, x) in acc.iter_mut().zip(ai.as_slice()) {
+                            *y += c * x;
+                        }
+                    }
+                    out.as_mut_slice()[l * K..][..K].copy_from_slice(&acc);
+                }
+                out
+            },
+        )
     }
 }
 
 /// `A P Aᵀ` (`R×R`) for a symmetric `P` (`C×C`), skipping the exact zeros of `A`. (For
 /// a non-symmetric `P` it returns `(A P Aᵀ)ᵀ`: the symmetric part is the same.)
 ///
-/// Two passes of column updates over the non-zeros of `A`: `M = P Aᵀ`, column `i` being
-/// `Σₖ A[i,k] P[:,k]`; then, `A M` being symmetric, its column `i` is `Σₖ A[i,k] Mᵀ[:,k]`.
-/// Each zero saves a length-`C` and a length-`R` update; an `A` more than half full goes
-/// to nalgebra's dense product instead. Skipped terms are exact zeros (`0·x`), so the sums
-/// are those of the dense product up to order, unless `P` holds infinities or NaNs (a
-/// skipped `0·∞` does not poison the result; the engines reject such covariances anyway).
-/// The result is symmetric to round-off; callers symmetrise.
+/// The non-zeros of each row of `A` are found once (as a bit set), then two passes of
+/// column updates run over them: `M = P Aᵀ`, column `i` being `Σₖ A[i,k] P[:,k]` (stored
+/// transposed); then, `A M` being symmetric, its column `i` is `Σₖ A[i,k] Mᵀ[:,k]`. Each
+/// zero saves a length-`C` and a length-`R` update; an `A` more than half full, or wider
+/// than 64 columns, goes to nalgebra's dense product instead. Skipped terms are exact
+/// zeros (`0·x`), so the sums are those of the dense product up to order, unless `P`
+/// holds infinities or NaNs (a skipped `0·∞` does not poison the result; the engines
+/// reject such covariances anyway). The result is symmetric to round-off; callers
+/// symmetrise. The passes run [`vectorized`].
 pub fn sparse_sandwich<const R: usize, const C: usize>(
     a: &SMatrix<f64, R, C>,
     p: &SMatrix<f64, C, C>,
 ) -> SMatrix<f64, R, R> {
-    // Past half full, nalgebra's dense product (register-blocked) is faster.
-    if 2 * a.as_slice().iter().filter(|v| **v != 0.0).count() > R * C {
+    if C > 64 {
         return a * p * a.transpose();
     }
-    let m: SMatrix<f64, C, R> = sparse_rows_times(a, p);
-    sparse_rows_times(a, &m.transpose())
-}
-
-/// `B Aᵀ` (`L×R`) for `A` (`R×C`) and `B` (`L×C`): column `i` is `Σₖ A[i,k] B[:,k]`,
-/// accumulated in registers over the non-zeros of row `i` of `A`.
-#[inline(always)]
-fn sparse_rows_times<const R: usize, const C: usize, const L: usize>(
-    a: &SMatrix<f64, R, C>,
-    b: &SMatrix<f64, L, C>,
-) -> SMatrix<f64, L, R> {
-    let mut out = SMatrix::<f64, L, R>::zeros();
-    let bs = b.as_slice();
-    for i in 0..R {
-        let mut acc = [0.0; L];
-        for k in 0..C {
-            let aik = a[(i, k)];
-            if aik != 0.0 {
-                let col = &bs[k * L..][..L];
-                for (y, x) in acc.iter_mut().zip(col) {
-                    *y += aik * x;
+    vectorized(
+        #[inline(always)]
+        || {
+            // Bit k of `rows[i]`: A[i,k] ≠ 0. Built column by column without branches (a
+            // branch per entry mispredicts on a pattern like Φ's).
+            let mut rows = [0u64; R];
+            for (k, col) in a.as_slice().chunks_exact(R).enumerate() {
+                for (bits, v) in rows.iter_mut().zip(col) {
+                    *bits |= u64::from(*v != 0.0) << k;
                 }
             }
+            if 2 * rows.iter().map(|b| b.count_ones() as usize).sum::<usize>() > R * C {
+                return a * p * a.transpose();
+            }
+            let mut mt = SMatrix::<f64, R, C>::zeros();
+            for (i, bits) in rows.iter().enumerate() {
+                let acc: [f64; C] = row_combination(a, i, *bits, p.as_slice());
+                for (r, v) in acc.into_iter().enumerate() {
+                    mt[(i, r)] = v;
+                }
+            }
+            let mut out = SMatrix::<f64, R, R>::zeros();
+            for (i, bits) in rows.iter().enumerate() {
+                let acc: [f64; R] = row_combination(a, i, *bits, mt.as_slice());
+                out.as_mut_slice()[i * R..][..R].copy_from_slice(&acc);
+            }
+            out
+        },
+    )
+}
+
+/// `Σₖ A[i,k] B[:,k]` over the columns `k` set in `bits`, for `B` column-major with
+/// columns of length `L`, accumulated in registers.
+#[inline(always)]
+fn row_combination<const R: usize, const C: usize, const L: usize>(
+    a: &SMatrix<f64, R, C>,
+    i: usize,
+    mut bits: u64,
+    b: &[f64],
+) -> [f64; L] {
+    let mut acc = [0.0; L];
+    while bits != 0 {
+        let k = bits.trailing_zeros() as usize;
+        bits &= bits - 1;
+        let aik = a[(i, k)];
+        for (y, x) in acc.iter_mut().zip(&b[k * L..][..L]) {
+            *y += aik * x;
         }
-        out.as_mut_slice()[i * L..][..L].copy_from_slice(&acc);
     }
-    out
+    acc
 }
 
 #[cfg(test)]

@@ -18,7 +18,7 @@ use crate::autodiff::jacobian;
 use crate::backend::{symmetrize, Backend, NalgebraFixed};
 use crate::dual::Dual;
 use crate::error::{check_bounded, check_finite, FilterError, Result};
-use crate::manifold::{weighted_mean, StateSpace};
+use crate::manifold::{karcher_mean, StateSpace};
 use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
 use crate::stats::chi2_quantile;
@@ -392,14 +392,16 @@ where
         Ok(repaired)
     }
 
-    /// The weighted manifold mean of `self.points` ([`weighted_mean`]), and fills
+    /// The weighted manifold mean of `self.points` ([`karcher_mean`] from the first point:
+    /// the centre, when the set has one, is the closest to the mean), and fills
     /// `self.deviations` with `χᵢ ⊟ μ`.
     fn mean_of_points(&mut self) -> SVector<f64, N> {
         let w = self
             .weights
             .as_ref()
             .expect("weights are set at construction");
-        let mu = weighted_mean(&self.space, &self.points, &w.mean);
+        let start = self.points.first().copied().unwrap_or_else(SVector::zeros);
+        let mu = karcher_mean(&self.space, &self.points, &w.mean, start);
         for (dev, pt) in self.deviations.iter_mut().zip(&self.points) {
             *dev = self.space.minus(pt, &mu);
         }
