@@ -279,10 +279,16 @@ pub fn quat_normalize<S: Scalar>(q: &Vector4<S>) -> Vector4<S> {
 /// Below a tiny angle a Taylor series is used, so derivatives at `v = 0` are exact.
 pub fn quat_exp<S: Scalar>(v: &Vector3<S>) -> Vector4<S> {
     let theta2 = v.dot(v);
-    if theta2.re() < 1e-12 {
-        // cos(θ/2) ≈ 1 − θ²/8, sin(θ/2)/θ ≈ ½ − θ²/48
-        let w = S::one() - theta2 / 8.0;
-        let s = (S::one() - theta2 / 24.0) * 0.5;
+    if theta2.re() < 1e-4 {
+        // Below 0.01 rad (attitude errors, sigma-point spreads), the Taylor series of
+        // cos(θ/2) and sin(θ/2)/θ to θ⁸: the next terms are below 1e-29, and they cost a
+        // fraction of a libm `sin_cos`.
+        let t = theta2;
+        let w = S::one()
+            - t * (S::one() - t * (S::one() - t * (S::one() - t / 224.0) / 120.0) / 48.0) / 8.0;
+        let s = (S::one()
+            - t * (S::one() - t * (S::one() - t * (S::one() - t / 288.0) / 168.0) / 80.0) / 24.0)
+            * 0.5;
         Vector4::new(w, v[0] * s, v[1] * s, v[2] * s)
     } else {
         let theta = theta2.sqrt();
@@ -298,14 +304,19 @@ pub fn quat_log<S: Scalar>(q: &Vector4<S>) -> Vector3<S> {
     let q = if q[0].re() < 0.0 { -q } else { *q };
     let v = Vector3::new(q[1], q[2], q[3]);
     let n2 = v.dot(&v);
-    if n2.re() < 1e-12 {
-        // θ/sin(θ/2) · v ≈ (2/w)(1 − |v|²/(3w²)) v for small |v|
-        let w = q[0];
-        let k = (S::one() - n2 / (w * w * 3.0)) * 2.0 / w;
+    let w = q[0];
+    if n2.re() < 1e-4 * (w * w).re() {
+        // θ/|v| = 2 atan(|v|/w)/|v| = (2/w)(1 − τ/3 + τ²/5 − τ³/7 + τ⁴/9), τ = |v|²/w² <
+        // 1e-4: the next term is below 1e-21 (an atan2 and a sqrt saved, see `quat_exp`).
+        let t = n2 / (w * w);
+        let k = (S::one()
+            - t * (S::one() / 3.0 - t * (S::one() / 5.0 - t * (S::one() / 7.0 - t / 9.0))))
+            * 2.0
+            / w;
         v * k
     } else {
         let n = n2.sqrt();
-        let theta = n.atan2(q[0]) * 2.0;
+        let theta = n.atan2(w) * 2.0;
         v * (theta / n)
     }
 }

@@ -417,7 +417,12 @@ impl Observer for ProgressObserver {
         self.bar.inc(1);
     }
 
-    fn on_finish(&self, _wall_time: Duration, _failed: usize) {
+    fn on_finish(&self, _wall_time: Duration, failed: usize) {
+        // Workers set the message racing each other (one may write a stale count after a
+        // later one): the final count comes from the campaign.
+        if failed > 0 {
+            self.bar.set_message(format!("{failed} failed"));
+        }
         self.bar.finish();
     }
 }
