@@ -98,7 +98,7 @@ impl Backend for NalgebraFixed {
         &mut self,
         p: &SMatrix<f64, K, K>,
     ) -> Option<SMatrix<f64, K, K>> {
-        p.cholesky().map(|c| c.l())
+        cholesky_lower(p)
     }
 
     #[inline]
@@ -182,6 +182,45 @@ pub fn sparse_sandwich<const R: usize, const C: usize>(
     )
 }
 
+/// The lower Cholesky factor `L` (`P = L Lᵀ`) of a symmetric `P` (its lower triangle is
+/// read), or `None` when `P` is not numerically positive definite: a pivot that is not
+/// positive and finite.
+///
+/// Left-looking, column by column: column `j` is `P[:,j] − Σₖ<ⱼ L[j,k] L[:,k]` over whole
+/// columns accumulated in registers ([`vectorized`]; the rows above `j` are computed and
+/// dropped, which costs less than loops of varying length at these sizes), then scaled
+/// by its pivot's square root. nalgebra's generic Cholesky took ≈ 8 000 instructions for
+/// the UKF's 15×15 factor.
+pub fn cholesky_lower<const K: usize>(p: &SMatrix<f64, K, K>) -> Option<SMatrix<f64, K, K>> {
+    vectorized(
+        #[inline(always)]
+        || {
+            let mut l = SMatrix::<f64, K, K>::zeros();
+            for j in 0..K {
+                let mut col = [0.0; K];
+                col.copy_from_slice(&p.as_slice()[j * K..][..K]);
+                for k in 0..j {
+                    let ljk = l[(j, k)];
+                    for (c, x) in col.iter_mut().zip(&l.as_slice()[k * K..][..K]) {
+                        *c -= ljk * x;
+                    }
+                }
+                let pivot = col[j];
+                if !(pivot > 0.0 && pivot < f64::INFINITY) {
+                    return None;
+                }
+                let d = pivot.sqrt();
+                let out = &mut l.as_mut_slice()[j * K..][..K];
+                out[j] = d;
+                for (o, c) in out.iter_mut().zip(col).skip(j + 1) {
+                    *o = c / d;
+                }
+            }
+            Some(l)
+        },
+    )
+}
+
 /// `Σₖ A[i,k] B[:,k]` over the columns `k` set in `bits`, for `B` column-major with
 /// columns of length `L`, accumulated in registers.
 #[inline(always)]
@@ -206,6 +245,25 @@ fn row_combination<const R: usize, const C: usize, const L: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Against nalgebra's Cholesky; `None` for matrices that are not positive definite.
+    #[test]
+    fn cholesky_lower_factors_and_rejects() {
+        let b = SMatrix::<f64, 15, 15>::from_fn(|r, c| ((r * 7 + c * 3) % 13) as f64 / 13.0 - 0.5);
+        let p = b * b.transpose() + SMatrix::identity() * 0.1;
+        let l = cholesky_lower(&p).expect("positive definite");
+        let want = p.cholesky().expect("positive definite").l();
+        assert!((l - want).amax() < 1e-13, "{}", (l - want).amax());
+        assert!((l * l.transpose() - p).amax() < 1e-13);
+        assert!((0..15).all(|c| (0..c).all(|r| l[(r, c)] == 0.0)), "upper triangle not zero");
+        let mut indefinite = p;
+        indefinite[(7, 7)] = -1.0;
+        assert!(cholesky_lower(&indefinite).is_none());
+        let mut nan = p;
+        nan[(3, 2)] = f64::NAN;
+        assert!(cholesky_lower(&nan).is_none());
+        assert!(cholesky_lower(&(p * f64::INFINITY)).is_none());
+    }
 
     /// Against the dense product, for a dense and a mostly-zero non-square factor.
     #[test]

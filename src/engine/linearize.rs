@@ -58,11 +58,22 @@ where
 /// the identity for [`Transition::ExactStep`]).
 fn series_transition<const K: usize>(
     transition: Transition,
-    a: SMatrix<f64, K, K>,
+    mut a: SMatrix<f64, K, K>,
 ) -> SMatrix<f64, K, K> {
+    let plus_identity = |mut m: SMatrix<f64, K, K>| {
+        // In place: `m + I` would build the identity and a third matrix.
+        for i in 0..K {
+            m[(i, i)] += 1.0;
+        }
+        m
+    };
     match transition {
-        Transition::FirstOrder | Transition::ExactStep => a + SMatrix::<f64, K, K>::identity(),
-        Transition::SecondOrder => a + SMatrix::<f64, K, K>::identity() + a * a * 0.5,
+        Transition::FirstOrder | Transition::ExactStep => plus_identity(a),
+        Transition::SecondOrder => {
+            let half_square = a * a * 0.5;
+            a = plus_identity(a);
+            a + half_square
+        }
         Transition::Exponential => expm(&a),
     }
 }
