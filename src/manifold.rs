@@ -37,6 +37,13 @@ pub trait StateSpace<const N: usize, const D: usize> {
     fn tangent_of_ambient(&self, x: &SVector<f64, N>) -> SMatrix<f64, D, N> {
         chart_jacobian(&Euclidean, self, x)
     }
+
+    /// `∂(x ⊞ δ)/∂δ` at `δ = 0` (`N×D`): how a tangent perturbation moves the ambient
+    /// coordinates, i.e. [`chart_jacobian`] from this space to [`Euclidean`]. Autodiff
+    /// through `⊞` with `D` lanes; a space may use fewer (same bits).
+    fn ambient_of_tangent(&self, x: &SVector<f64, N>) -> SMatrix<f64, N, D> {
+        chart_jacobian(self, &Euclidean, x)
+    }
 }
 
 /// The Euclidean space ℝᴺ.
@@ -126,6 +133,29 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
             }
         }
         j
+    }
+
+    /// The Euclidean columns are the identity; only the rotation vector's three lanes are
+    /// seeded through `⊞` (instead of `D`).
+    fn ambient_of_tangent(&self, x: &SVector<f64, N>) -> SMatrix<f64, N, D> {
+        let mut delta = SVector::<Dual<3>, D>::zeros();
+        for k in 0..3 {
+            delta[AT + k] = Dual::variable(0.0, k);
+        }
+        let moved = self.plus(&lift::<Dual<3>, N>(x), &delta);
+        let mut e = SMatrix::<f64, N, D>::zeros();
+        for i in 0..AT {
+            e[(i, i)] = 1.0;
+        }
+        for i in AT + 4..N {
+            e[(i, i - 1)] = 1.0;
+        }
+        for r in 0..4 {
+            for k in 0..3 {
+                e[(AT + r, AT + k)] = moved[AT + r].eps[k];
+            }
+        }
+        e
     }
 
     fn normalize(&self, x: &mut SVector<f64, N>) {
@@ -426,6 +456,8 @@ mod tests {
         let x = SVector::<f64, 8>::from_column_slice(&[1.0, 2.0, q[0], q[1], q[2], q[3], 3.0, 4.0]);
         let want: SMatrix<f64, 7, 8> = chart_jacobian(&Euclidean, &sp, &x);
         assert_eq!(sp.tangent_of_ambient(&x), want);
+        let want: SMatrix<f64, 8, 7> = chart_jacobian(&sp, &Euclidean, &x);
+        assert_eq!(sp.ambient_of_tangent(&x), want);
     }
 
     #[test]

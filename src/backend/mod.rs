@@ -56,7 +56,9 @@ mod nalgebra_fixed;
 pub use dense::NalgebraDynamic;
 #[cfg(feature = "faer")]
 pub use faer::Faer;
-pub use nalgebra_fixed::{cholesky_lower, sparse_sandwich, NalgebraFixed};
+pub use nalgebra_fixed::{
+    cholesky_lower, sparse_left_product, sparse_right_product, sparse_sandwich, NalgebraFixed,
+};
 
 use nalgebra::{SMatrix, SVector};
 

@@ -154,14 +154,7 @@ pub fn sparse_sandwich<const R: usize, const C: usize>(
     vectorized(
         #[inline(always)]
         || {
-            // Bit k of `rows[i]`: A[i,k] ≠ 0. Built column by column without branches (a
-            // branch per entry mispredicts on a pattern like Φ's).
-            let mut rows = [0u64; R];
-            for (k, col) in a.as_slice().chunks_exact(R).enumerate() {
-                for (bits, v) in rows.iter_mut().zip(col) {
-                    *bits |= u64::from(*v != 0.0) << k;
-                }
-            }
+            let rows = nonzero_bits(a);
             if 2 * rows.iter().map(|b| b.count_ones() as usize).sum::<usize>() > R * C {
                 return a * p * a.transpose();
             }
@@ -221,6 +214,72 @@ pub fn cholesky_lower<const K: usize>(p: &SMatrix<f64, K, K>) -> Option<SMatrix<
     )
 }
 
+/// `A B` (`R×L`) skipping the exact zeros of `A` (`R×C`, at most 64 columns; wider goes
+/// to nalgebra's product): row `i` is `Σₖ A[i,k] B[k,:]` over the non-zeros of row `i`
+/// ([`vectorized`], on a transposed copy of `B`). For chart Jacobians, which are mostly
+/// identity.
+pub fn sparse_left_product<const R: usize, const C: usize, const L: usize>(
+    a: &SMatrix<f64, R, C>,
+    b: &SMatrix<f64, C, L>,
+) -> SMatrix<f64, R, L> {
+    if C > 64 {
+        return a * b;
+    }
+    vectorized(
+        #[inline(always)]
+        || {
+            let rows = nonzero_bits(a);
+            let bt = b.transpose();
+            let mut out = SMatrix::<f64, R, L>::zeros();
+            for (i, bits) in rows.iter().enumerate() {
+                let acc: [f64; L] = row_combination(a, i, *bits, bt.as_slice());
+                for (c, v) in acc.into_iter().enumerate() {
+                    out[(i, c)] = v;
+                }
+            }
+            out
+        },
+    )
+}
+
+/// `A B` (`R×L`) skipping the exact zeros of `B` (`C×L`, at most 64 rows; more goes to
+/// nalgebra's product): column `j` is `Σₖ B[k,j] A[:,k]` over the non-zeros of column `j`
+/// ([`vectorized`]).
+pub fn sparse_right_product<const R: usize, const C: usize, const L: usize>(
+    a: &SMatrix<f64, R, C>,
+    b: &SMatrix<f64, C, L>,
+) -> SMatrix<f64, R, L> {
+    if C > 64 {
+        return a * b;
+    }
+    vectorized(
+        #[inline(always)]
+        || {
+            let bt = b.transpose();
+            let cols = nonzero_bits(&bt);
+            let mut out = SMatrix::<f64, R, L>::zeros();
+            for (j, bits) in cols.iter().enumerate() {
+                let acc: [f64; R] = row_combination(&bt, j, *bits, a.as_slice());
+                out.as_mut_slice()[j * R..][..R].copy_from_slice(&acc);
+            }
+            out
+        },
+    )
+}
+
+/// Bit `k` of entry `i`: `A[i,k] ≠ 0` (`A` at most 64 columns). Built column by column
+/// without branches (a branch per entry mispredicts on a pattern like Φ's).
+#[inline(always)]
+fn nonzero_bits<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>) -> [u64; R] {
+    let mut rows = [0u64; R];
+    for (k, col) in a.as_slice().chunks_exact(R).enumerate() {
+        for (bits, v) in rows.iter_mut().zip(col) {
+            *bits |= u64::from(*v != 0.0) << k;
+        }
+    }
+    rows
+}
+
 /// `Σₖ A[i,k] B[:,k]` over the columns `k` set in `bits`, for `B` column-major with
 /// columns of length `L`, accumulated in registers.
 #[inline(always)]
@@ -246,6 +305,19 @@ fn row_combination<const R: usize, const C: usize, const L: usize>(
 mod tests {
     use super::*;
 
+    /// Both sparse products against nalgebra's, with zeros in the sparse factor.
+    #[test]
+    fn sparse_products_equal_the_dense_product() {
+        let a = SMatrix::<f64, 5, 7>::from_fn(|r, c| ((r * 7 + c * 13) % 17) as f64 - 8.0);
+        let a = a.map(|v| if v.abs() < 5.0 { 0.0 } else { v });
+        let b = SMatrix::<f64, 7, 4>::from_fn(|r, c| ((r * 5 + c * 3) % 11) as f64 / 11.0 - 0.4);
+        let left = sparse_left_product(&a, &b);
+        assert!((left - a * b).amax() < 1e-14, "{}", (left - a * b).amax());
+        let m = SMatrix::<f64, 3, 5>::from_fn(|r, c| (r + 2 * c) as f64 - 3.5);
+        let right = sparse_right_product(&m, &a);
+        assert!((right - m * a).amax() < 1e-13, "{}", (right - m * a).amax());
+    }
+
     /// Against nalgebra's Cholesky; `None` for matrices that are not positive definite.
     #[test]
     fn cholesky_lower_factors_and_rejects() {
@@ -255,7 +327,10 @@ mod tests {
         let want = p.cholesky().expect("positive definite").l();
         assert!((l - want).amax() < 1e-13, "{}", (l - want).amax());
         assert!((l * l.transpose() - p).amax() < 1e-13);
-        assert!((0..15).all(|c| (0..c).all(|r| l[(r, c)] == 0.0)), "upper triangle not zero");
+        assert!(
+            (0..15).all(|c| (0..c).all(|r| l[(r, c)] == 0.0)),
+            "upper triangle not zero"
+        );
         let mut indefinite = p;
         indefinite[(7, 7)] = -1.0;
         assert!(cholesky_lower(&indefinite).is_none());

@@ -3,7 +3,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use crate::autodiff::jacobian;
-use crate::backend::sparse_sandwich;
+use crate::backend::{sparse_left_product, sparse_right_product, sparse_sandwich};
 use crate::dual::Dual;
 use crate::engine::{InputNoiseScaling, ProcessNoise};
 use crate::manifold::{chart_jacobian, StateSpace};
@@ -31,6 +31,23 @@ where
         if let Some((a, g)) = euler_jacobians(propagator, x, u, t, dt) {
             return (series_transition(propagator.transition(), a), g);
         }
+    } else if let Some((a, g)) = euler_jacobians::<P, N, N, U>(propagator, x, u, t, dt) {
+        // A manifold chart (the error-state EKF): the chain rule through the ambient
+        // Jacobians of `f` alone, Φ₁ = T (I + A) E and G = T G_ambient, with
+        // E = ∂(x ⊞ δ)/∂δ at x and T = ∂(y ⊟ x⁺)/∂y at the Euler point x⁺. The same
+        // derivative as seeding δ through ⊞, the Euler map and ⊟ with `Dual<K>`, at the
+        // cost of one `Dual<N>` pass through `f` and two small chart Jacobians.
+        let center = propagator.linearization_map(x, u, t, dt);
+        let to_tangent = chart.tangent_of_ambient(&center);
+        let from_tangent = chart.ambient_of_tangent(x);
+        let moved = from_tangent + sparse_right_product(&a, &from_tangent);
+        let phi = sparse_left_product(&to_tangent, &moved);
+        let g = sparse_left_product(&to_tangent, &g);
+        let phi = match propagator.transition() {
+            Transition::FirstOrder | Transition::ExactStep => phi,
+            series => series_transition(series, phi - SMatrix::<f64, K, K>::identity()),
+        };
+        return (phi, g);
     }
     let phi = if C::EUCLIDEAN && K == N {
         // Fast path, same bits: `x ⊞ δ` seeds `x` directly, and `⊟ center` subtracts a
@@ -119,6 +136,13 @@ where
         let seeded = SVector::<Dual<U>, U>::from_fn(|i, _| Dual::variable(u[i], i));
         let moved = propagator.linearization_map(&lift(x), &seeded, t, dt);
         return SMatrix::<f64, K, U>::from_fn(|r, c| moved[r].eps[c]);
+    }
+    let seeded = SVector::<Dual<U>, U>::from_fn(|i, _| Dual::variable(u[i], i));
+    if let Some(rate) = propagator.linearization_rate(&lift(x), &seeded, t) {
+        // The chain rule, as in `step_jacobians`: G = T (∂f/∂u) ΔT.
+        let g = SMatrix::<f64, N, U>::from_fn(|r, c| rate[r].eps[c] * dt);
+        let center = propagator.linearization_map(x, u, t, dt);
+        return sparse_left_product(&chart.tangent_of_ambient(&center), &g);
     }
     let center = propagator.linearization_map(x, u, t, dt);
     jacobian(u, |ud| {
