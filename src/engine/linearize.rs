@@ -213,6 +213,80 @@ pub(crate) fn expm<const K: usize>(a: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K>
 mod tests {
     use super::*;
 
+    /// A body spinning at a state-dependent rate, with a drifting scalar either side of
+    /// its quaternion: `QuaternionBlock<1, 6, 5>`.
+    struct Spinner;
+    impl crate::model::ProcessModel<6, 2> for Spinner {
+        fn derivative<S: crate::Scalar>(
+            &self,
+            x: &SVector<S, 6>,
+            u: &SVector<S, 2>,
+            _t: f64,
+        ) -> SVector<S, 6> {
+            let q = nalgebra::Vector4::new(x[1], x[2], x[3], x[4]);
+            let w = nalgebra::Vector3::new(u[0] - x[5], x[0].sin(), u[1] * x[0]);
+            let dq = crate::manifold::quat_mul_pure(&q, &w);
+            SVector::<S, 6>::from_column_slice(&[
+                x[5] * x[2] + u[0],
+                dq[0] * 0.5,
+                dq[1] * 0.5,
+                dq[2] * 0.5,
+                dq[3] * 0.5,
+                x[0].cos() - u[1],
+            ])
+        }
+    }
+
+    /// The chain rule of the manifold-chart path equals seeding `δ` through `⊞`, the
+    /// Euler map and `⊟` (the general path), for Φ and G, for each series transition.
+    #[test]
+    fn chart_chain_rule_equals_the_direct_jacobian() {
+        use crate::manifold::{quat_exp, QuaternionBlock};
+        use crate::model::Continuous;
+        let chart = QuaternionBlock::<1, 6, 5>;
+        let q = quat_exp(&nalgebra::Vector3::new(0.3, -0.8, 1.1));
+        let x = SVector::<f64, 6>::from_column_slice(&[0.7, q[0], q[1], q[2], q[3], -0.4]);
+        let u = SVector::<f64, 2>::new(0.25, -1.5);
+        let (t, dt) = (0.0, 0.05);
+        for transition in [
+            Transition::FirstOrder,
+            Transition::SecondOrder,
+            Transition::Exponential,
+        ] {
+            let propagator = Continuous {
+                transition,
+                ..Continuous::new(Spinner)
+            };
+            let (phi, g): (SMatrix<f64, 5, 5>, SMatrix<f64, 5, 2>) =
+                step_jacobians(&propagator, &chart, &x, &u, t, dt);
+            let center = propagator.linearization_map(&x, &u, t, dt);
+            let phi1 = jacobian(&SVector::<f64, 5>::zeros(), |d| {
+                let moved =
+                    propagator.linearization_map(&chart.plus(&lift(&x), d), &lift(&u), t, dt);
+                chart.minus(&moved, &lift::<Dual<5>, 6>(&center))
+            })
+            .1;
+            let want_phi = series_transition(transition, phi1 - SMatrix::<f64, 5, 5>::identity());
+            let want_g = jacobian(&u, |ud| {
+                let moved = propagator.linearization_map(&lift(&x), ud, t, dt);
+                chart.minus(&moved, &lift::<Dual<2>, 6>(&center))
+            })
+            .1;
+            assert!(
+                (phi - want_phi).amax() < 1e-14,
+                "{transition:?}: Φ {phi} vs {want_phi}"
+            );
+            assert!(
+                (g - want_g).amax() < 1e-15,
+                "{transition:?}: G {g} vs {want_g}"
+            );
+            assert!(
+                (phi - SMatrix::<f64, 5, 5>::identity()).amax() > 1e-3,
+                "a non-trivial Φ"
+            );
+        }
+    }
+
     #[test]
     fn expm_of_rotation_generator() {
         // exp([[0, -θ], [θ, 0]]) is the rotation by θ.
