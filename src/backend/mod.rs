@@ -202,13 +202,23 @@ impl<M> std::fmt::Debug for Pool<M> {
 }
 
 /// Runs `f` compiled for the widest vector instructions of this CPU (pulp's run-time
-/// dispatch: AVX2 where the CPU has it, else the x86-64 baseline's SSE2). `f`'s loops
-/// over fixed-length columns then run 4 lanes wide instead of 2. The arithmetic is the
-/// same operations in the same order on every path (no fused multiply-add), so the
-/// results are the same bits on every CPU.
+/// dispatch, detected once: AVX2 where the CPU has it, else the x86-64 baseline's SSE2).
+/// `f`'s loops over fixed-length columns then run 4 lanes wide instead of 2. The
+/// arithmetic is the same operations in the same order on every path (no fused
+/// multiply-add), so the results are the same bits on every CPU.
+///
+/// `entries` is the size of the work's largest matrix: below 64 (8×8) the dispatch (a
+/// call into a function compiled apart, the result moved back) costs more than wider
+/// vectors save, and `f` runs inline (measured on a 4-state model: +8 % instructions per
+/// Monte Carlo run when every kernel was dispatched).
 #[inline(always)]
-pub(crate) fn vectorized<R>(f: impl FnOnce() -> R) -> R {
-    pulp::Arch::new().dispatch(f)
+pub(crate) fn vectorized<R>(entries: usize, f: impl FnOnce() -> R) -> R {
+    static ARCH: std::sync::LazyLock<pulp::Arch> = std::sync::LazyLock::new(pulp::Arch::new);
+    if entries < 64 {
+        f()
+    } else {
+        ARCH.dispatch(f)
+    }
 }
 
 /// `weighted_outer`'s precondition, an engine invariant (one weight per sigma point), not

@@ -113,6 +113,7 @@ impl Backend for NalgebraFixed {
         // `out += a bᵀ · w` two temporaries and three passes).
         check_outer_lengths(a.len(), b.len(), w.len());
         vectorized(
+            K * L,
             #[inline(always)]
             || {
                 let mut out = SMatrix::<f64, K, L>::zeros();
@@ -138,20 +139,22 @@ impl Backend for NalgebraFixed {
 /// The non-zeros of each row of `A` are found once (as a bit set), then two passes of
 /// column updates run over them: `M = P Aᵀ`, column `i` being `Σₖ A[i,k] P[:,k]` (stored
 /// transposed); then, `A M` being symmetric, its column `i` is `Σₖ A[i,k] Mᵀ[:,k]`. Each
-/// zero saves a length-`C` and a length-`R` update; an `A` more than half full, or wider
-/// than 64 columns, goes to nalgebra's dense product instead. Skipped terms are exact
-/// zeros (`0·x`), so the sums are those of the dense product up to order, unless `P`
-/// holds infinities or NaNs (a skipped `0·∞` does not poison the result; the engines
-/// reject such covariances anyway). The result is symmetric to round-off; callers
-/// symmetrise. The passes run [`vectorized`].
+/// zero saves a length-`C` and a length-`R` update; an `A` more than half full, wider than
+/// 64 columns or smaller than 64 entries goes to nalgebra's dense product instead.
+/// Skipped terms are exact zeros (`0·x`), so the sums are those of the dense product up to
+/// order, unless `P` holds infinities or NaNs (a skipped `0·∞` does not poison the result;
+/// the engines reject such covariances anyway). The result is symmetric to round-off;
+/// callers symmetrise. The passes run [`vectorized`].
 pub fn sparse_sandwich<const R: usize, const C: usize>(
     a: &SMatrix<f64, R, C>,
     p: &SMatrix<f64, C, C>,
 ) -> SMatrix<f64, R, R> {
-    if C > 64 {
+    // Small factors: nalgebra's unrolled dense product beats finding the zeros.
+    if C > 64 || R * C < 64 {
         return a * p * a.transpose();
     }
     vectorized(
+        R * C.max(R),
         #[inline(always)]
         || {
             let rows = nonzero_bits(a);
@@ -186,6 +189,7 @@ pub fn sparse_sandwich<const R: usize, const C: usize>(
 /// the UKF's 15×15 factor.
 pub fn cholesky_lower<const K: usize>(p: &SMatrix<f64, K, K>) -> Option<SMatrix<f64, K, K>> {
     vectorized(
+        K * K,
         #[inline(always)]
         || {
             let mut l = SMatrix::<f64, K, K>::zeros();
@@ -226,6 +230,7 @@ pub fn sparse_left_product<const R: usize, const C: usize, const L: usize>(
         return a * b;
     }
     vectorized(
+        R * C.max(L),
         #[inline(always)]
         || {
             let rows = nonzero_bits(a);
@@ -253,6 +258,7 @@ pub fn sparse_right_product<const R: usize, const C: usize, const L: usize>(
         return a * b;
     }
     vectorized(
+        R.max(L) * C,
         #[inline(always)]
         || {
             let bt = b.transpose();
