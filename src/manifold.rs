@@ -219,10 +219,12 @@ where
 /// Iterates `μ ← μ ⊞ Σ wᵢ (χᵢ ⊟ μ)` (at most 50 times) until the step is below 1e-13, or
 /// the rate of the last two steps predicts the next one below 1e-13 (the iteration
 /// converges linearly, at a rate of the order of the points' squared spread), or the step
-/// stopped shrinking: the round-off floor of coordinates far from zero (a height in
-/// metres carries ≈ 1e-12 of round-off in each `⊟`, above any absolute tolerance). The
-/// first step is left out of both tests: it carries the Euclidean coordinates' whole
-/// correction (they converge in one step), not the manifold part's rate.
+/// stopped shrinking within a thousand ulps of the point's largest coordinate: the
+/// round-off floor of coordinates far from zero (a height in metres carries ≈ 1e-12 of
+/// round-off in each `⊟`, above any absolute tolerance). The first step is left out of
+/// the last two tests: it carries the Euclidean coordinates' whole correction (they
+/// converge in one step), not the manifold part's rate. A step that is not finite stops
+/// the iteration (the mean is then not finite either).
 pub fn karcher_mean<Sp, const N: usize, const D: usize>(
     space: &Sp,
     points: &[SVector<f64, N>],
@@ -242,8 +244,15 @@ where
         }
         mu = space.plus(&mu, &step);
         let size = step.amax();
-        let done = size < TOLERANCE
-            || last.is_some_and(|last| size >= last || size * size < TOLERANCE * last);
+        // The round-off floor: a step that stopped shrinking, and is within a thousand
+        // ulps of the point's largest coordinate (elsewhere a step that grows is slow
+        // convergence, not noise, and the iteration goes on).
+        let floor = 1e3 * f64::EPSILON * mu.amax().max(1.0);
+        let done = !size.is_finite()
+            || size < TOLERANCE
+            || last.is_some_and(|last| {
+                (size >= last && size < floor) || size * size < TOLERANCE * last
+            });
         if done {
             break;
         }
@@ -306,7 +315,8 @@ pub fn quat_normalize<S: Scalar>(q: &Vector4<S>) -> Vector4<S> {
 
 /// Exponential map: the unit quaternion of rotation vector `v` (angle `|v|` about `v/|v|`).
 ///
-/// Below a tiny angle a Taylor series is used, so derivatives at `v = 0` are exact.
+/// Below 0.01 rad a Taylor series is used (exact to round-off, and exact derivatives at
+/// `v = 0`).
 pub fn quat_exp<S: Scalar>(v: &Vector3<S>) -> Vector4<S> {
     let theta2 = v.dot(v);
     if theta2.re() < 1e-4 {
@@ -336,8 +346,9 @@ pub fn quat_log<S: Scalar>(q: &Vector4<S>) -> Vector3<S> {
     let n2 = v.dot(&v);
     let w = q[0];
     if n2.re() < 1e-4 * (w * w).re() {
-        // θ/|v| = 2 atan(|v|/w)/|v| = (2/w)(1 − τ/3 + τ²/5 − τ³/7 + τ⁴/9), τ = |v|²/w² <
-        // 1e-4: the next term is below 1e-21 (an atan2 and a sqrt saved, see `quat_exp`).
+        // θ/|v| = 2 atan(|v|/w)/|v| = (2/w)(1 − τ/3 + τ²/5 − τ³/7 + τ⁴/9), τ = |v|²/w² =
+        // tan²(θ/2) < 1e-4 (θ below ≈ 0.02 rad): the next term is below 1e-21 (an atan2
+        // and a sqrt saved, see `quat_exp`).
         let t = n2 / (w * w);
         let k = (S::one()
             - t * (S::one() / 3.0 - t * (S::one() / 5.0 - t * (S::one() / 7.0 - t / 9.0))))

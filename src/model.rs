@@ -116,7 +116,9 @@ pub trait Propagator<const N: usize, const U: usize> {
     ///
     /// Engines in the ambient chart then differentiate `f` alone and form `FΔT` and
     /// `Φ₁ = I + FΔT` in f64: the same bits as differentiating the Euler map, without
-    /// carrying the `x +` and `·Δt` through every derivative lane.
+    /// carrying the `x +` and `·Δt` through every derivative lane. Engines in a manifold
+    /// chart (the error-state EKF, the UKF's input Jacobian) use the same ambient
+    /// Jacobians through the chain rule with the chart's own small Jacobians.
     fn linearization_rate<S: Scalar>(
         &self,
         _x: &SVector<S, N>,

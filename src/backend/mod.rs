@@ -8,8 +8,10 @@
 //! error-state reset `JPJᵀ`, the sigma-point square root and the sigma-point
 //! covariance sums — to a [`Backend`]:
 //!
-//! - [`NalgebraFixed`] (the default): nalgebra's fixed-size products on the stack. No heap,
-//!   no scratch; the fastest for the small states of navigation filters.
+//! - [`NalgebraFixed`] (the default): fixed-size `SMatrix` algebra on the stack — its own
+//!   sparse sandwiches, products and Cholesky, SIMD-dispatched at run time (AVX2 where
+//!   the CPU has it, the same bits either way), nalgebra's products for small or dense
+//!   factors. No heap, no scratch; the fastest for the small states of navigation filters.
 //! - [`NalgebraDynamic`]: the same algebra on `DMatrix` workspaces owned by the backend
 //!   (copied in and out), i.e. nalgebra's `gemm` (matrixmultiply) for large states.
 //! - `Faer` (cargo feature `faer`, off by default; the crate's own tests and benches turn

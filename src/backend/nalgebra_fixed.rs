@@ -10,7 +10,10 @@ use super::{check_outer_lengths, symmetrize, vectorized, Backend};
 ///
 /// Its sandwiches (`ΦPΦᵀ`, the Joseph form, `JPJᵀ`) skip the exact zeros of the outer
 /// factor ([`sparse_sandwich`]): navigation filters' transition matrices are mostly zero
-/// (the INS's Φ has ≈ 95 non-zeros of 256 in flight), so the product costs what its non-zeros cost.
+/// (the INS's Φ has ≈ 95 non-zeros of 256 in flight), so the product costs what its
+/// non-zeros cost. Its Cholesky ([`cholesky_lower`]) and sigma-point sums are its own
+/// column loops; all of these run SIMD-dispatched (AVX2 where the CPU has it, the same
+/// bits on every CPU).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct NalgebraFixed;
 
@@ -134,7 +137,8 @@ impl Backend for NalgebraFixed {
 }
 
 /// `A P Aᵀ` (`R×R`) for a symmetric `P` (`C×C`), skipping the exact zeros of `A`. (For
-/// a non-symmetric `P` it returns `(A P Aᵀ)ᵀ`: the symmetric part is the same.)
+/// a non-symmetric `P` the sparse passes return `(A P Aᵀ)ᵀ` and the dense fallback
+/// `A P Aᵀ`: the symmetric part is the same.)
 ///
 /// The non-zeros of each row of `A` are found once (as a bit set), then two passes of
 /// column updates run over them: `M = P Aᵀ`, column `i` being `Σₖ A[i,k] P[:,k]` (stored
@@ -144,7 +148,7 @@ impl Backend for NalgebraFixed {
 /// Skipped terms are exact zeros (`0·x`), so the sums are those of the dense product up to
 /// order, unless `P` holds infinities or NaNs (a skipped `0·∞` does not poison the result;
 /// the engines reject such covariances anyway). The result is symmetric to round-off;
-/// callers symmetrise. The passes run [`vectorized`].
+/// callers symmetrise. The passes run SIMD-dispatched (AVX2 where the CPU has it; the same bits either way).
 pub fn sparse_sandwich<const R: usize, const C: usize>(
     a: &SMatrix<f64, R, C>,
     p: &SMatrix<f64, C, C>,
@@ -183,7 +187,7 @@ pub fn sparse_sandwich<const R: usize, const C: usize>(
 /// positive and finite.
 ///
 /// Left-looking, column by column: column `j` is `P[:,j] − Σₖ<ⱼ L[j,k] L[:,k]` over whole
-/// columns accumulated in registers ([`vectorized`]; the rows above `j` are computed and
+/// columns accumulated in registers (SIMD-dispatched; the rows above `j` are computed and
 /// dropped, which costs less than loops of varying length at these sizes), then scaled
 /// by its pivot's square root. nalgebra's generic Cholesky took ≈ 8 000 instructions for
 /// the UKF's 15×15 factor.
@@ -220,7 +224,7 @@ pub fn cholesky_lower<const K: usize>(p: &SMatrix<f64, K, K>) -> Option<SMatrix<
 
 /// `A B` (`R×L`) skipping the exact zeros of `A` (`R×C`, at most 64 columns; wider goes
 /// to nalgebra's product): row `i` is `Σₖ A[i,k] B[k,:]` over the non-zeros of row `i`
-/// ([`vectorized`], on a transposed copy of `B`). For chart Jacobians, which are mostly
+/// (SIMD-dispatched, on a transposed copy of `B`). For chart Jacobians, which are mostly
 /// identity.
 pub fn sparse_left_product<const R: usize, const C: usize, const L: usize>(
     a: &SMatrix<f64, R, C>,
@@ -249,7 +253,7 @@ pub fn sparse_left_product<const R: usize, const C: usize, const L: usize>(
 
 /// `A B` (`R×L`) skipping the exact zeros of `B` (`C×L`, at most 64 rows; more goes to
 /// nalgebra's product): column `j` is `Σₖ B[k,j] A[:,k]` over the non-zeros of column `j`
-/// ([`vectorized`]).
+/// (SIMD-dispatched).
 pub fn sparse_right_product<const R: usize, const C: usize, const L: usize>(
     a: &SMatrix<f64, R, C>,
     b: &SMatrix<f64, C, L>,
@@ -278,6 +282,9 @@ pub fn sparse_right_product<const R: usize, const C: usize, const L: usize>(
 #[inline(always)]
 fn nonzero_bits<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>) -> [u64; R] {
     let mut rows = [0u64; R];
+    if R == 0 {
+        return rows;
+    }
     for (k, col) in a.as_slice().chunks_exact(R).enumerate() {
         for (bits, v) in rows.iter_mut().zip(col) {
             *bits |= u64::from(*v != 0.0) << k;
@@ -346,19 +353,32 @@ mod tests {
         assert!(cholesky_lower(&(p * f64::INFINITY)).is_none());
     }
 
-    /// Against the dense product, for a dense and a mostly-zero non-square factor.
+    /// `sparse_sandwich` against the dense product for a factor `R×C` that keeps the
+    /// entries with `keep(r, c)`.
+    fn check_sandwich<const R: usize, const C: usize>(keep: impl Fn(usize, usize) -> bool) {
+        let b = SMatrix::<f64, C, C>::from_fn(|r, c| ((r * 5 + c * 3) % 11) as f64 / 11.0 - 0.4);
+        let p = b * b.transpose() + SMatrix::identity();
+        let a = SMatrix::<f64, R, C>::from_fn(|r, c| {
+            if keep(r, c) {
+                ((r * 7 + c * 13) % 17) as f64 - 8.5
+            } else {
+                0.0
+            }
+        });
+        let want = a * p * a.transpose();
+        let got = sparse_sandwich(&a, &p);
+        let err = (got - want).amax() / want.amax();
+        assert!(err < 1e-14, "{R}×{C}: relative error {err:e}");
+    }
+
+    /// Sparse factors (the bit-set passes, up to bit 63 of a 64-column factor), a factor
+    /// more than half full and a small one (both nalgebra's dense product).
     #[test]
     fn sparse_sandwich_equals_the_dense_product() {
-        let b = SMatrix::<f64, 7, 7>::from_fn(|r, c| ((r * 5 + c * 3) % 11) as f64 / 11.0 - 0.4);
-        let p = b * b.transpose() + SMatrix::identity();
-        let dense = SMatrix::<f64, 5, 7>::from_fn(|r, c| ((r * 7 + c * 13) % 17) as f64 - 8.0);
-        let sparse = dense.map(|v| if v.abs() < 5.0 { 0.0 } else { v });
-        assert!(sparse.iter().filter(|v| **v == 0.0).count() > 15);
-        for a in [dense, sparse] {
-            let want = a * p * a.transpose();
-            let got = sparse_sandwich(&a, &p);
-            let err = (got - want).amax() / want.amax();
-            assert!(err < 1e-14, "relative error {err:e}");
-        }
+        check_sandwich::<6, 15>(|r, c| (r + 2 * c) % 5 == 0);
+        check_sandwich::<16, 16>(|r, c| r == c || (r * 3 + c) % 7 == 0);
+        check_sandwich::<4, 64>(|r, c| c == 63 || (r + c) % 9 == 0);
+        check_sandwich::<16, 16>(|r, c| (r + c) % 4 != 0);
+        check_sandwich::<5, 7>(|_, _| true);
     }
 }

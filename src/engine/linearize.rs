@@ -31,39 +31,34 @@ where
         if let Some((a, g)) = euler_jacobians(propagator, x, u, t, dt) {
             return (series_transition(propagator.transition(), a), g);
         }
-    } else if let Some((a, g)) = euler_jacobians::<P, N, N, U>(propagator, x, u, t, dt) {
-        // A manifold chart (the error-state EKF): the chain rule through the ambient
-        // Jacobians of `f` alone, Φ₁ = T (I + A) E and G = T G_ambient, with
-        // E = ∂(x ⊞ δ)/∂δ at x and T = ∂(y ⊟ x⁺)/∂y at the Euler point x⁺. The same
-        // derivative as seeding δ through ⊞, the Euler map and ⊟ with `Dual<K>`, at the
-        // cost of one `Dual<N>` pass through `f` and two small chart Jacobians.
-        let center = propagator.linearization_map(x, u, t, dt);
-        let to_tangent = chart.tangent_of_ambient(&center);
-        let from_tangent = chart.ambient_of_tangent(x);
-        let moved = from_tangent + sparse_right_product(&a, &from_tangent);
-        let phi = sparse_left_product(&to_tangent, &moved);
-        let g = sparse_left_product(&to_tangent, &g);
-        let phi = match propagator.transition() {
-            Transition::FirstOrder | Transition::ExactStep => phi,
-            series => series_transition(series, phi - SMatrix::<f64, K, K>::identity()),
-        };
-        return (phi, g);
     }
-    let phi = if C::EUCLIDEAN && K == N {
+    let (phi, g) = if C::EUCLIDEAN && K == N {
         // Fast path, same bits: `x ⊞ δ` seeds `x` directly, and `⊟ center` subtracts a
         // constant (its derivative parts are zero), so Φ is the map's derivative parts.
         let seeded = SVector::<Dual<K>, N>::from_fn(|i, _| Dual::variable(x[i], i));
         let moved = propagator.linearization_map(&seeded, &lift(u), t, dt);
-        SMatrix::<f64, K, K>::from_fn(|r, c| moved[r].eps[c])
+        let phi = SMatrix::<f64, K, K>::from_fn(|r, c| moved[r].eps[c]);
+        (phi, input_jacobian_in_chart(propagator, chart, x, u, t, dt))
+    } else if let Some((a, g)) = euler_jacobians::<P, N, N, U>(propagator, x, u, t, dt) {
+        // A manifold chart (the error-state EKF): the chain rule through the ambient
+        // Jacobians of `f` alone, Φ₁ = T (I + A) E and G = T G_ambient, with
+        // E = ∂(x ⊞ δ)/∂δ at x and T = ∂(y ⊟ x⁺)/∂y at the Euler point x⁺. The same
+        // derivatives as seeding δ (or u) through ⊞, the Euler map and ⊟, at the cost of
+        // the ambient passes through `f` and two small chart Jacobians.
+        let to_tangent = chart.tangent_of_ambient(&propagator.linearization_map(x, u, t, dt));
+        let from_tangent = chart.ambient_of_tangent(x);
+        let moved = from_tangent + sparse_right_product(&a, &from_tangent);
+        let phi = sparse_left_product(&to_tangent, &moved);
+        (phi, sparse_left_product(&to_tangent, &g))
     } else {
         let center = propagator.linearization_map(x, u, t, dt);
-        jacobian(&SVector::<f64, K>::zeros(), |d| {
+        let phi = jacobian(&SVector::<f64, K>::zeros(), |d| {
             let moved = propagator.linearization_map(&chart.plus(&lift(x), d), &lift(u), t, dt);
             chart.minus(&moved, &lift::<Dual<K>, N>(&center))
         })
-        .1
+        .1;
+        (phi, input_jacobian_in_chart(propagator, chart, x, u, t, dt))
     };
-    let g = input_jacobian_in_chart(propagator, chart, x, u, t, dt);
     let phi = match propagator.transition() {
         Transition::FirstOrder | Transition::ExactStep => phi,
         series => series_transition(series, phi - SMatrix::<f64, K, K>::identity()),
@@ -111,10 +106,23 @@ where
     let seeded = SVector::<Dual<K>, N>::from_fn(|i, _| Dual::variable(x[i], i));
     let rate = propagator.linearization_rate(&seeded, &lift(u), t)?;
     let a = SMatrix::<f64, K, K>::from_fn(|r, c| rate[r].eps[c] * dt);
+    Some((a, euler_input_jacobian(propagator, x, u, t, dt)?))
+}
+
+/// `G = (∂f/∂u)ΔT` (ambient, `K = N` rows) from [`Propagator::linearization_rate`].
+fn euler_input_jacobian<P, const N: usize, const K: usize, const U: usize>(
+    propagator: &P,
+    x: &SVector<f64, N>,
+    u: &SVector<f64, U>,
+    t: f64,
+    dt: f64,
+) -> Option<SMatrix<f64, K, U>>
+where
+    P: Propagator<N, U>,
+{
     let seeded = SVector::<Dual<U>, U>::from_fn(|i, _| Dual::variable(u[i], i));
     let rate = propagator.linearization_rate(&lift(x), &seeded, t)?;
-    let g = SMatrix::<f64, K, U>::from_fn(|r, c| rate[r].eps[c] * dt);
-    Some((a, g))
+    Some(SMatrix::<f64, K, U>::from_fn(|r, c| rate[r].eps[c] * dt))
 }
 
 /// `G = ∂x⁺/∂u` (`K×U`) of one step in chart `C` around `x` (what [`step_jacobians`]
@@ -137,10 +145,8 @@ where
         let moved = propagator.linearization_map(&lift(x), &seeded, t, dt);
         return SMatrix::<f64, K, U>::from_fn(|r, c| moved[r].eps[c]);
     }
-    let seeded = SVector::<Dual<U>, U>::from_fn(|i, _| Dual::variable(u[i], i));
-    if let Some(rate) = propagator.linearization_rate(&lift(x), &seeded, t) {
-        // The chain rule, as in `step_jacobians`: G = T (∂f/∂u) ΔT.
-        let g = SMatrix::<f64, N, U>::from_fn(|r, c| rate[r].eps[c] * dt);
+    if let Some(g) = euler_input_jacobian::<P, N, N, U>(propagator, x, u, t, dt) {
+        // The chain rule, as for Φ in `step_jacobians`: G = T (∂f/∂u)ΔT, T at x⁺.
         let center = propagator.linearization_map(x, u, t, dt);
         return sparse_left_product(&chart.tangent_of_ambient(&center), &g);
     }
@@ -280,6 +286,9 @@ mod tests {
                 (g - want_g).amax() < 1e-15,
                 "{transition:?}: G {g} vs {want_g}"
             );
+            let g_alone: SMatrix<f64, 5, 2> =
+                input_jacobian_in_chart(&propagator, &chart, &x, &u, t, dt);
+            assert!((g_alone - want_g).amax() < 1e-15, "{g_alone} vs {want_g}");
             assert!(
                 (phi - SMatrix::<f64, 5, 5>::identity()).amax() > 1e-3,
                 "a non-trivial Φ"

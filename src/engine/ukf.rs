@@ -393,8 +393,8 @@ where
     }
 
     /// The weighted manifold mean of `self.points` ([`karcher_mean`] from the first point:
-    /// the centre, when the set has one, is the closest to the mean), and fills
-    /// `self.deviations` with `χᵢ ⊟ μ`.
+    /// the centre, when the set has one, is the closest to the mean; the cubature set has
+    /// none and starts from its first point), and fills `self.deviations` with `χᵢ ⊟ μ`.
     fn mean_of_points(&mut self) -> SVector<f64, N> {
         let w = self
             .weights
