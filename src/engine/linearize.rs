@@ -2,7 +2,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use crate::autodiff::jacobian;
+use crate::autodiff::{jacobian, seed};
 use crate::backend::{sparse_left_product, sparse_right_product, sparse_sandwich};
 use crate::dual::Dual;
 use crate::engine::{InputNoiseScaling, ProcessNoise};
@@ -120,7 +120,7 @@ fn euler_input_jacobian<P, const N: usize, const K: usize, const U: usize>(
 where
     P: Propagator<N, U>,
 {
-    let seeded = SVector::<Dual<U>, U>::from_fn(|i, _| Dual::variable(u[i], i));
+    let seeded = seed(u);
     let rate = propagator.linearization_rate(&lift(x), &seeded, t)?;
     Some(SMatrix::<f64, K, U>::from_fn(|r, c| rate[r].eps[c] * dt))
 }
@@ -141,7 +141,7 @@ where
 {
     if C::EUCLIDEAN && K == N {
         // Fast path, same bits (see `step_jacobians`).
-        let seeded = SVector::<Dual<U>, U>::from_fn(|i, _| Dual::variable(u[i], i));
+        let seeded = seed(u);
         let moved = propagator.linearization_map(&lift(x), &seeded, t, dt);
         return SMatrix::<f64, K, U>::from_fn(|r, c| moved[r].eps[c]);
     }
