@@ -171,12 +171,12 @@ where
     Sp: StateSpace<N, D>,
     C: StateSpace<N, K>,
 {
-    let mut q = SMatrix::<f64, K, K>::zeros();
-    if let Some(w) = &noise.input {
-        q += sparse_sandwich(g, w);
-        if noise.scaling == InputNoiseScaling::Dt {
-            q /= dt;
-        }
+    let mut q = match &noise.input {
+        Some(w) => sparse_sandwich(g, w),
+        None => SMatrix::<f64, K, K>::zeros(),
+    };
+    if noise.input.is_some() && noise.scaling == InputNoiseScaling::Dt {
+        q /= dt;
     }
     if noise.additive_density.is_some() || noise.per_step.is_some() {
         let l: SMatrix<f64, K, D> = chart_jacobian(space, chart, x);
