@@ -9,6 +9,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 
 use crate::autodiff::jacobian;
+use crate::backend::{sparse_sandwich, symmetrize};
 use crate::dual::Dual;
 use crate::scalar::lift;
 
@@ -43,6 +44,17 @@ pub trait StateSpace<const N: usize, const D: usize> {
     /// through `⊞` with `D` lanes; a space may use fewer (same bits).
     fn ambient_of_tangent(&self, x: &SVector<f64, N>) -> SMatrix<f64, N, D> {
         chart_jacobian(self, &Euclidean, x)
+    }
+
+    /// A symmetric ambient covariance `P` (`N×N`) read in the tangent space at `x`:
+    /// `J P Jᵀ` with `J` = [`StateSpace::tangent_of_ambient`], symmetrised. A space may
+    /// use its structure (same values up to round-off).
+    fn tangent_covariance(
+        &self,
+        x: &SVector<f64, N>,
+        p: &SMatrix<f64, N, N>,
+    ) -> SMatrix<f64, D, D> {
+        symmetrize(&sparse_sandwich(&self.tangent_of_ambient(x), p))
     }
 }
 
@@ -156,6 +168,41 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
             }
         }
         e
+    }
+
+    /// Block by block: the Euclidean rows and columns of `P` are copied, the quaternion's
+    /// are mapped by the 3×4 block `Jq` of [`StateSpace::tangent_of_ambient`]
+    /// (`Jq P_qe`, `Jq P_qq Jqᵀ`): a tenth of the general sandwich's work.
+    fn tangent_covariance(
+        &self,
+        x: &SVector<f64, N>,
+        p: &SMatrix<f64, N, N>,
+    ) -> SMatrix<f64, D, D> {
+        let jq: SMatrix<f64, 3, 4> = self
+            .tangent_of_ambient(x)
+            .fixed_view::<3, 4>(AT, AT)
+            .into_owned();
+        let mut out = SMatrix::<f64, D, D>::zeros();
+        // Column by column over the Euclidean tangent indices (ambient `d` before the
+        // quaternion, `d + 1` after it): the Euclidean rows copied, the rotation rows `Jq P_qc`.
+        for c in (0..AT).chain(AT + 3..D) {
+            let ambient = if c < AT { c } else { c + 1 };
+            let col = &p.as_slice()[ambient * N..][..N];
+            let o = &mut out.as_mut_slice()[c * D..][..D];
+            o[..AT].copy_from_slice(&col[..AT]);
+            o[AT + 3..].copy_from_slice(&col[AT + 4..]);
+            for k in 0..3 {
+                o[AT + k] = (0..4).map(|m| jq[(k, m)] * col[AT + m]).sum();
+            }
+        }
+        for c in (0..AT).chain(AT + 3..D) {
+            for k in 0..3 {
+                out[(c, AT + k)] = out[(AT + k, c)];
+            }
+        }
+        let block = symmetrize(&(jq * p.fixed_view::<4, 4>(AT, AT) * jq.transpose()));
+        out.fixed_view_mut::<3, 3>(AT, AT).copy_from(&block);
+        out
     }
 
     fn normalize(&self, x: &mut SVector<f64, N>) {
@@ -458,6 +505,21 @@ mod tests {
         // The Euclidean coordinates are the weighted arithmetic means.
         let h: f64 = points.iter().zip(&weights).map(|(p, w)| p[0] * w).sum();
         assert!((mu[0] - h).abs() < 1e-10, "{} vs {h}", mu[0]);
+    }
+
+    /// The quaternion block's structured tangent covariance equals the general sandwich.
+    #[test]
+    fn quaternion_tangent_covariance_is_the_sandwich() {
+        let sp = QuaternionBlock::<2, 8, 7>;
+        let q = quat_exp(&Vector3::new(0.4, 0.1, -0.7)) * 1.01;
+        let x = SVector::<f64, 8>::from_column_slice(&[1.0, 2.0, q[0], q[1], q[2], q[3], 3.0, 4.0]);
+        let b = SMatrix::<f64, 8, 8>::from_fn(|r, c| ((r * 5 + c * 3) % 11) as f64 / 11.0 - 0.4);
+        let p = b * b.transpose() + SMatrix::<f64, 8, 8>::identity();
+        let j = sp.tangent_of_ambient(&x);
+        let want = symmetrize(&(j * p * j.transpose()));
+        let got = sp.tangent_covariance(&x, &p);
+        assert!((got - want).amax() < 1e-14 * want.amax(), "{got} vs {want}");
+        assert_eq!(got, got.transpose());
     }
 
     #[test]

@@ -368,11 +368,10 @@ where
     C: StateSpace<N, K>,
     Sp: StateSpace<N, D>,
 {
-    let j: SMatrix<f64, D, K> = if C::EUCLIDEAN && K == N {
-        let j = space.tangent_of_ambient(x);
-        SMatrix::from_fn(|r, c| j[(r, c)])
-    } else {
-        chart_jacobian(chart, space, x)
-    };
+    if C::EUCLIDEAN && K == N {
+        // The same matrix (K = N), re-typed.
+        return space.tangent_covariance(x, &SMatrix::from_column_slice(p.as_slice()));
+    }
+    let j: SMatrix<f64, D, K> = chart_jacobian(chart, space, x);
     symmetrize(&sparse_sandwich(&j, p))
 }
