@@ -152,7 +152,22 @@ pub trait Backend: Clone + std::fmt::Debug + Default + Send + Sync + 'static {
 /// `(A + Aᵀ)/2`.
 #[inline]
 pub(crate) fn symmetrize<const K: usize>(a: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
-    (a + a.transpose()) * 0.5
+    let mut s = *a;
+    symmetrize_in_place(&mut s);
+    s
+}
+
+/// [`symmetrize`] in place, over the pairs below the diagonal: the same bits as
+/// `(A + Aᵀ)/2` (each pair's sum is the same either way; a diagonal entry is itself),
+/// without the transposed temporary and its sum.
+pub(crate) fn symmetrize_in_place<const K: usize>(a: &mut SMatrix<f64, K, K>) {
+    for j in 0..K {
+        for i in j + 1..K {
+            let v = (a[(i, j)] + a[(j, i)]) * 0.5;
+            a[(i, j)] = v;
+            a[(j, i)] = v;
+        }
+    }
 }
 
 /// The scratch buffers of a heap backend, reused by shape: a kernel takes what it needs and
