@@ -3,7 +3,7 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use super::{check_outer_lengths, symmetrize, vectorized, Backend};
+use super::{check_outer_lengths, symmetrize, symmetrize_in_place, vectorized, Backend};
 
 /// nalgebra's fixed-size (`SMatrix`) algebra: no heap, no scratch. The default backend
 /// and the fastest for small states (see BENCHMARKS.md).
@@ -27,7 +27,10 @@ impl Backend for NalgebraFixed {
         p: &SMatrix<f64, K, K>,
         q: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
-        symmetrize(&(sparse_sandwich(phi, p) + q))
+        let mut out = sparse_sandwich(phi, p);
+        out += q;
+        symmetrize_in_place(&mut out);
+        out
     }
 
     #[inline]
