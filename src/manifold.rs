@@ -172,7 +172,8 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
 
     /// Block by block: the Euclidean rows and columns of `P` are copied, the quaternion's
     /// are mapped by the 3×4 block `Jq` of [`StateSpace::tangent_of_ambient`]
-    /// (`Jq P_qe`, `Jq P_qq Jqᵀ`): a tenth of the general sandwich's work.
+    /// (`Jq P_qe`, `Jq P_qq Jqᵀ`). Half the instructions of the general sandwich with its
+    /// Jacobian (measured on the INS: 3 008 against 5 930).
     fn tangent_covariance(
         &self,
         x: &SVector<f64, N>,
@@ -184,7 +185,8 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
             .into_owned();
         let mut out = SMatrix::<f64, D, D>::zeros();
         // Column by column over the Euclidean tangent indices (ambient `d` before the
-        // quaternion, `d + 1` after it): the Euclidean rows copied, the rotation rows `Jq P_qc`.
+        // quaternion, `d + 1` after it): the Euclidean rows copied, the rotation rows
+        // `Jq P_qc`.
         for c in (0..AT).chain(AT + 3..D) {
             let ambient = if c < AT { c } else { c + 1 };
             let col = &p.as_slice()[ambient * N..][..N];
