@@ -56,6 +56,21 @@ pub trait StateSpace<const N: usize, const D: usize> {
     ) -> SMatrix<f64, D, D> {
         symmetrize(&sparse_sandwich(&self.tangent_of_ambient(x), p))
     }
+
+    /// The weighted mean `μ` of `points` (weights summing to 1) from `start`, with the
+    /// deviations `χᵢ ⊟ μ` written to `deviations` (one per point):
+    /// [`karcher_mean_within`] at `relative`. A space may use its structure (the same
+    /// mean within the tolerance).
+    fn mean_and_deviations(
+        &self,
+        points: &[SVector<f64, N>],
+        weights: &[f64],
+        start: &SVector<f64, N>,
+        relative: f64,
+        deviations: &mut [SVector<f64, D>],
+    ) -> SVector<f64, N> {
+        karcher_mean_within(self, points, weights, *start, relative, Some(deviations))
+    }
 }
 
 /// The Euclidean space ℝᴺ.
@@ -114,8 +129,9 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         for i in AT + 4..N {
             out[i - 1] = y[i] - x[i];
         }
-        let qx = quat_normalize(&Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]));
-        let qy = quat_normalize(&Vector4::new(y[AT], y[AT + 1], y[AT + 2], y[AT + 3]));
+        // No normalisation: the logarithm reads a quaternion's rotation whatever its norm.
+        let qx = Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]);
+        let qy = Vector4::new(y[AT], y[AT + 1], y[AT + 2], y[AT + 3]);
         let dtheta = quat_log(&quat_mul(&quat_conj(&qx), &qy));
         for k in 0..3 {
             out[AT + k] = dtheta[k];
@@ -207,6 +223,58 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         out
     }
 
+    /// Block by block: the Euclidean coordinates' weighted mean in one pass (the
+    /// iteration moves them once, by exactly that), the Karcher iteration on the
+    /// quaternion alone: its tests then run in radians, not masked by the round-off of a
+    /// height in metres, and each pass costs one quaternion `⊟` per point.
+    fn mean_and_deviations(
+        &self,
+        points: &[SVector<f64, N>],
+        weights: &[f64],
+        start: &SVector<f64, N>,
+        relative: f64,
+        deviations: &mut [SVector<f64, D>],
+    ) -> SVector<f64, N> {
+        let quaternion = |x: &SVector<f64, N>| Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]);
+        let rotation = QuaternionBlock::<0, 4, 3>;
+        let mut write = |i: usize, d: &Vector3<f64>| {
+            if let Some(dev) = deviations.get_mut(i) {
+                dev.fixed_rows_mut::<3>(AT).copy_from(d);
+            }
+        };
+        let point = |i: usize| quaternion(&points[i]);
+        let (q, settled) = karcher_iterate(
+            &rotation,
+            points.len(),
+            point,
+            weights,
+            quaternion(start),
+            relative,
+            &mut write,
+        );
+        if !settled {
+            for i in 0..points.len() {
+                write(i, &rotation.minus(&point(i), &q));
+            }
+        }
+        let mut mu = *start;
+        mu.fixed_rows_mut::<4>(AT).copy_from(&q);
+        for a in (0..AT).chain(AT + 4..N) {
+            let x0 = start[a];
+            let offset: f64 = points
+                .iter()
+                .zip(weights)
+                .map(|(p, w)| (p[a] - x0) * w)
+                .sum();
+            mu[a] = x0 + offset;
+            let t = if a < AT { a } else { a - 1 };
+            for (dev, p) in deviations.iter_mut().zip(points) {
+                dev[t] = p[a] - mu[a];
+            }
+        }
+        mu
+    }
+
     fn normalize(&self, x: &mut SVector<f64, N>) {
         let n = (x[AT].powi(2) + x[AT + 1].powi(2) + x[AT + 2].powi(2) + x[AT + 3].powi(2)).sqrt();
         if n > 0.0 && n.is_finite() {
@@ -283,13 +351,101 @@ pub fn karcher_mean<Sp, const N: usize, const D: usize>(
 where
     Sp: StateSpace<N, D> + ?Sized,
 {
+    karcher_mean_within(space, points, weights, start, 0.0, None)
+}
+
+/// [`karcher_mean`] that may stop earlier, and that hands back the deviations: it stops
+/// at a point `μ` where every tangent coordinate `j` of the step `Σ wᵢ (χᵢ ⊟ μ)` is at
+/// most `relative` times the points' spread about the start in that coordinate,
+/// `√(Σ |wᵢ| (χᵢ ⊟ μ₀)ⱼ²)`. That `μ` is returned as it is, so the deviations `χᵢ ⊟ μ` of
+/// its pass are exact; they are written to `deviations` (one per point; recomputed at the
+/// end when the iteration stopped by [`karcher_mean`]'s tests instead). `relative = 0`
+/// is [`karcher_mean`].
+///
+/// The UKF uses `relative = 1e-8`: its mean is then off the exact Karcher mean by less
+/// than 1e-8 of the sigma points' spread, and the pass that only confirms convergence is
+/// saved.
+pub fn karcher_mean_within<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    points: &[SVector<f64, N>],
+    weights: &[f64],
+    start: SVector<f64, N>,
+    relative: f64,
+    deviations: Option<&mut [SVector<f64, D>]>,
+) -> SVector<f64, N>
+where
+    Sp: StateSpace<N, D> + ?Sized,
+{
+    let point = |i: usize| points[i];
+    let Some(devs) = deviations else {
+        return karcher_iterate(
+            space,
+            points.len(),
+            point,
+            weights,
+            start,
+            relative,
+            |_, _| {},
+        )
+        .0;
+    };
+    let (mu, settled) = karcher_iterate(
+        space,
+        points.len(),
+        point,
+        weights,
+        start,
+        relative,
+        |i, d| {
+            if let Some(slot) = devs.get_mut(i) {
+                *slot = *d;
+            }
+        },
+    );
+    if !settled {
+        for (dev, pt) in devs.iter_mut().zip(points) {
+            *dev = space.minus(pt, &mu);
+        }
+    }
+    mu
+}
+
+/// The iteration of [`karcher_mean_within`] over `count` points read through `point`
+/// (a space may average a part of its state): the mean, and whether it was settled at a
+/// pass (then the deviations `sink(i, χᵢ ⊟ μ)` saw last are at that mean).
+fn karcher_iterate<Sp, F, const N: usize, const D: usize>(
+    space: &Sp,
+    count: usize,
+    point: impl Fn(usize) -> SVector<f64, N>,
+    weights: &[f64],
+    start: SVector<f64, N>,
+    relative: f64,
+    mut sink: F,
+) -> (SVector<f64, N>, bool)
+where
+    Sp: StateSpace<N, D> + ?Sized,
+    F: FnMut(usize, &SVector<f64, D>),
+{
     const TOLERANCE: f64 = 1e-13;
     let mut mu = start;
     let mut last: Option<f64> = None;
+    // The points' spread about the start, per coordinate (it scales the `relative` test;
+    // the mean moves by far less than the spread, so it is not recomputed).
+    let mut spread = SVector::<f64, D>::zeros();
     for k in 0..50 {
         let mut step = SVector::<f64, D>::zeros();
-        for (pt, w) in points.iter().zip(weights) {
-            step += space.minus(pt, &mu) * *w;
+        for (i, &w) in weights.iter().enumerate().take(count) {
+            let d = space.minus(&point(i), &mu);
+            step += d * w;
+            if k == 0 {
+                spread += d.component_mul(&d) * w.abs();
+            }
+            sink(i, &d);
+        }
+        // The deviations just seen are at `μ`: when the step is negligible, stop here.
+        // (`relative = 0` accepts only an exact zero step.)
+        if (0..D).all(|j| step[j].abs() <= relative * spread[j].sqrt()) {
+            return (mu, true);
         }
         mu = space.plus(&mu, &step);
         let size = step.amax();
@@ -307,7 +463,7 @@ where
         }
         last = (k > 0).then_some(size);
     }
-    mu
+    (mu, false)
 }
 
 /// Hamilton product `a ⊗ b` of quaternions stored scalar first.
@@ -364,19 +520,25 @@ pub fn quat_normalize<S: Scalar>(q: &Vector4<S>) -> Vector4<S> {
 
 /// Exponential map: the unit quaternion of rotation vector `v` (angle `|v|` about `v/|v|`).
 ///
-/// Below 0.01 rad a Taylor series is used (exact to round-off, and exact derivatives at
+/// Below 0.2 rad a Taylor series is used (exact to round-off, and exact derivatives at
 /// `v = 0`).
 pub fn quat_exp<S: Scalar>(v: &Vector3<S>) -> Vector4<S> {
     let theta2 = v.dot(v);
-    if theta2.re() < 1e-4 {
-        // Below 0.01 rad (attitude errors, sigma-point spreads), the Taylor series of
-        // cos(θ/2) and sin(θ/2)/θ to θ⁸: the next terms are below 1e-29, and they cost a
-        // fraction of a libm `sin_cos`.
+    if theta2.re() < EXP_SERIES_BELOW {
+        // The Taylor series of cos(θ/2) and sin(θ/2)/θ in t = θ² to t⁵: below 0.2 rad the
+        // next terms are below 3e-21, and they cost a fraction of a libm `sin_cos` (most
+        // attitude errors and sigma-point spreads are below 0.2 rad).
         let t = theta2;
         let w = S::one()
-            - t * (S::one() - t * (S::one() - t * (S::one() - t / 224.0) / 120.0) / 48.0) / 8.0;
+            - t * (S::one()
+                - t * (S::one() - t * (S::one() - t * (S::one() - t / 360.0) / 224.0) / 120.0)
+                    / 48.0)
+                / 8.0;
         let s = (S::one()
-            - t * (S::one() - t * (S::one() - t * (S::one() - t / 288.0) / 168.0) / 80.0) / 24.0)
+            - t * (S::one()
+                - t * (S::one() - t * (S::one() - t * (S::one() - t / 440.0) / 288.0) / 168.0)
+                    / 80.0)
+                / 24.0)
             * 0.5;
         Vector4::new(w, v[0] * s, v[1] * s, v[2] * s)
     } else {
@@ -387,23 +549,33 @@ pub fn quat_exp<S: Scalar>(v: &Vector3<S>) -> Vector4<S> {
     }
 }
 
-/// Logarithm map of a unit quaternion: the shortest rotation vector (angle ≤ π).
+/// [`quat_exp`] uses its series below this `θ²` (0.2 rad).
+const EXP_SERIES_BELOW: f64 = 0.04;
+
+/// [`quat_log`] uses its series below this `τ = tan²(θ/2)` (θ ≈ 0.2 rad).
+const LOG_SERIES_BELOW: f64 = 0.01;
+
+/// Logarithm map: the shortest rotation vector (angle ≤ π) of a quaternion. The rotation
+/// of `q` is read whatever its norm (the logarithm of `q / |q|`).
 pub fn quat_log<S: Scalar>(q: &Vector4<S>) -> Vector3<S> {
     // q and −q are the same rotation: take the one with a non-negative scalar part.
     let q = if q[0].re() < 0.0 { -q } else { *q };
     let v = Vector3::new(q[1], q[2], q[3]);
     let n2 = v.dot(&v);
     let w = q[0];
-    if n2.re() < 1e-4 * (w * w).re() {
-        // θ/|v| = 2 atan(|v|/w)/|v| = (2/w)(1 − τ/3 + τ²/5 − τ³/7 + τ⁴/9), τ = |v|²/w² =
-        // tan²(θ/2) < 1e-4 (θ below ≈ 0.02 rad): the next term is below 1e-21 (an atan2
-        // and a sqrt saved, see `quat_exp`).
+    if n2.re() < LOG_SERIES_BELOW * (w * w).re() {
+        // θ/|v| = 2 atan(|v|/w)/|v| = (2/w) Σ (−τ)ᵏ/(2k + 1), τ = |v|²/w² = tan²(θ/2), to
+        // τ⁸: below 0.2 rad the next term is below 6e-20 (an atan2 and a sqrt saved, see
+        // `quat_exp`).
         let t = n2 / (w * w);
-        let k = (S::one()
-            - t * (S::one() / 3.0 - t * (S::one() / 5.0 - t * (S::one() / 7.0 - t / 9.0))))
-            * 2.0
-            / w;
-        v * k
+        let one = S::one();
+        let series = one
+            - t * (one / 3.0
+                - t * (one / 5.0
+                    - t * (one / 7.0
+                        - t * (one / 9.0
+                            - t * (one / 11.0 - t * (one / 13.0 - t * (one / 15.0 - t / 17.0)))))));
+        v * (series * 2.0 / w)
     } else {
         let n = n2.sqrt();
         let theta = n.atan2(w) * 2.0;
@@ -445,6 +617,50 @@ mod tests {
         ] {
             let back = quat_log(&quat_exp(&v));
             assert!((back - v).norm() < 1e-12, "{v:?} -> {back:?}");
+        }
+    }
+
+    /// The series branches of `quat_exp` / `quat_log` are the closed forms to round-off,
+    /// values and derivatives, on both sides of their thresholds.
+    #[test]
+    fn exp_and_log_series_are_the_closed_forms() {
+        let axis = Vector3::new(0.48, -0.6, 0.64);
+        for theta in [1e-9, 1e-3, 0.05, 0.1, 0.15, 0.1999, 0.2001, 0.3] {
+            let v: Vector3<Dual<3>> = Vector3::from_fn(|i, _| Dual::variable(axis[i] * theta, i));
+            let closed = {
+                let t = v.dot(&v).sqrt();
+                let (sin, cos) = (t * 0.5).sin_cos();
+                Vector4::new(cos, v[0] * (sin / t), v[1] * (sin / t), v[2] * (sin / t))
+            };
+            let q = quat_exp(&v);
+            for k in 0..4 {
+                assert!(
+                    (q[k].re() - closed[k].re()).abs() < 3e-16,
+                    "exp {theta}: {k}"
+                );
+                for l in 0..3 {
+                    let (a, b) = (q[k].eps[l], closed[k].eps[l]);
+                    assert!((a - b).abs() < 1e-14, "exp' {theta}: {a} vs {b}");
+                }
+            }
+            // The log of a non-unit quaternion of that rotation.
+            let scaled: Vector4<Dual<3>> = closed.map(|c| c * 1.3);
+            let back = quat_log(&scaled);
+            let u = Vector3::new(scaled[1], scaled[2], scaled[3]);
+            let n = u.dot(&u).sqrt();
+            let angle = n.atan2(scaled[0]) * 2.0;
+            for k in 0..3 {
+                let c = scaled[k + 1] * (angle / n);
+                assert!(
+                    (back[k].re() - c.re()).abs() < 3e-17 + 3e-16 * theta,
+                    "log {theta}"
+                );
+                assert!((back[k].re() - v[k].re()).abs() < 1e-15, "log {theta}");
+                for l in 0..3 {
+                    let (a, b) = (back[k].eps[l], c.eps[l]);
+                    assert!((a - b).abs() < 1e-13, "log' {theta}: {a} vs {b}");
+                }
+            }
         }
     }
 
@@ -507,6 +723,97 @@ mod tests {
         // The Euclidean coordinates are the weighted arithmetic means.
         let h: f64 = points.iter().zip(&weights).map(|(p, w)| p[0] * w).sum();
         assert!((mu[0] - h).abs() < 1e-10, "{} vs {h}", mu[0]);
+    }
+
+    /// Sigma-like points (a negative-weight centre, as Merwe's set has) around a state with
+    /// a height-like coordinate, spread `scale` in every tangent direction.
+    fn sigma_like(scale: f64) -> (Vec<SVector<f64, 6>>, Vec<f64>) {
+        let sp = QuaternionBlock::<1, 6, 5>;
+        let q = quat_exp(&Vector3::new(0.4, 0.1, -0.7));
+        let x = SVector::<f64, 6>::from_column_slice(&[12_345.678, q[0], q[1], q[2], q[3], 5e4]);
+        let mut points = vec![x];
+        for i in 0..5 {
+            let mut d = SVector::<f64, 5>::zeros();
+            d[i] = scale * if i == 0 || i == 4 { 12.0 } else { 1.0 };
+            // Asymmetric pairs: the mean is not the centre.
+            d[(i + 1) % 5] += 0.3 * d[i];
+            points.push(sp.plus(&x, &d));
+            points.push(sp.plus(&x, &(-d * 0.7)));
+        }
+        let mut weights = vec![0.12; 11];
+        weights[0] = 1.0 - 0.12 * 10.0;
+        (points, weights)
+    }
+
+    /// The quaternion block's mean (Euclidean part in one pass, the Karcher iteration on
+    /// the quaternion alone) is the general Karcher mean, and its deviations are `χᵢ ⊟ μ`.
+    #[test]
+    fn quaternion_block_mean_is_the_karcher_mean() {
+        let sp = QuaternionBlock::<1, 6, 5>;
+        for scale in [1e-4, 0.05, 0.4] {
+            let (points, weights) = sigma_like(scale);
+            let reference = karcher_mean(&sp, &points, &weights, points[0]);
+            let mut devs = vec![SVector::<f64, 5>::zeros(); points.len()];
+            let mu = sp.mean_and_deviations(&points, &weights, &points[0], 0.0, &mut devs);
+            let gap = sp.minus(&mu, &reference);
+            assert!(gap.fixed_rows::<3>(1).amax() < 1e-13, "{scale}: {gap}");
+            assert!(
+                gap[0].abs() < 1e-11 && gap[4].abs() < 1e-10,
+                "{scale}: {gap}"
+            );
+            for (d, p) in devs.iter().zip(&points) {
+                assert!(
+                    (d - sp.minus(p, &mu)).amax() < 1e-12,
+                    "{d} vs {}",
+                    sp.minus(p, &mu)
+                );
+            }
+        }
+    }
+
+    /// Settling at `relative`: the returned deviations are exactly those at the returned
+    /// mean, its Karcher residual is within `relative` of the spread, and the confirming
+    /// pass of a full convergence is saved.
+    #[test]
+    fn karcher_mean_within_settles_and_hands_back_its_deviations() {
+        let counting = Counting(std::cell::Cell::new(0));
+        let (points, weights) = sigma_like(0.05);
+        let full = karcher_mean(&counting, &points, &weights, points[0]);
+        let full_rounds = counting.0.replace(0) / points.len();
+        let mut devs = vec![SVector::<f64, 5>::zeros(); points.len()];
+        let mu = karcher_mean_within(
+            &counting,
+            &points,
+            &weights,
+            points[0],
+            1e-8,
+            Some(&mut devs),
+        );
+        let rounds = counting.0.get() / points.len();
+        // The full mean's deviations would take one more pass at its mean.
+        assert!(
+            rounds < full_rounds + 1,
+            "{rounds} vs {full_rounds} + 1 passes"
+        );
+        let sp = QuaternionBlock::<1, 6, 5>;
+        let mut residual = SVector::<f64, 5>::zeros();
+        let mut spread = SVector::<f64, 5>::zeros();
+        for ((d, p), w) in devs.iter().zip(&points).zip(&weights) {
+            assert_eq!(*d, sp.minus(p, &mu));
+            residual += d * *w;
+            spread += d.component_mul(d) * w.abs();
+        }
+        for j in 0..5 {
+            assert!(
+                residual[j].abs() <= 1.1e-8 * spread[j].sqrt(),
+                "{j}: {residual}"
+            );
+        }
+        let gap = sp.minus(&mu, &full);
+        assert!(
+            gap.fixed_rows::<3>(1).amax() < 1e-9 && gap.amax() < 1e-6,
+            "{gap}"
+        );
     }
 
     /// The quaternion block's structured tangent covariance equals the general sandwich.

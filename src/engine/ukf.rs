@@ -18,7 +18,7 @@ use crate::autodiff::jacobian;
 use crate::backend::{symmetrize, Backend, NalgebraFixed};
 use crate::dual::Dual;
 use crate::error::{check_bounded, check_finite, FilterError, Result};
-use crate::manifold::{karcher_mean, StateSpace};
+use crate::manifold::StateSpace;
 use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
 use crate::stats::chi2_quantile;
@@ -392,20 +392,25 @@ where
         Ok(repaired)
     }
 
-    /// The weighted manifold mean of `self.points` ([`karcher_mean`] from the first point:
+    /// The weighted manifold mean of `self.points` (the Karcher mean from the first point:
     /// the centre, when the set has one, is the closest to the mean; the cubature set has
     /// none and starts from its first point), and fills `self.deviations` with `χᵢ ⊟ μ`.
+    /// The mean is settled to 1e-8 of the points' spread in each tangent coordinate
+    /// ([`StateSpace::mean_and_deviations`]).
     fn mean_of_points(&mut self) -> SVector<f64, N> {
+        const RELATIVE: f64 = 1e-8;
         let w = self
             .weights
             .as_ref()
             .expect("weights are set at construction");
         let start = self.points.first().copied().unwrap_or_else(SVector::zeros);
-        let mu = karcher_mean(&self.space, &self.points, &w.mean, start);
-        for (dev, pt) in self.deviations.iter_mut().zip(&self.points) {
-            *dev = self.space.minus(pt, &mu);
-        }
-        mu
+        self.space.mean_and_deviations(
+            &self.points,
+            &w.mean,
+            &start,
+            RELATIVE,
+            &mut self.deviations,
+        )
     }
 
     fn gate_threshold(&self, m: usize) -> Option<f64> {
