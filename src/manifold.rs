@@ -478,6 +478,7 @@ pub fn quat_mul<S: Scalar>(a: &Vector4<S>, b: &Vector4<S>) -> Vector4<S> {
 
 /// `q ⊗ [0, w]`: the product with a pure quaternion (a rate or a small rotation vector),
 /// without the products by its zero scalar part.
+#[inline(always)]
 pub fn quat_mul_pure<S: Scalar>(q: &Vector4<S>, w: &Vector3<S>) -> Vector4<S> {
     Vector4::new(
         -(q[1] * w[0] + q[2] * w[1] + q[3] * w[2]),
@@ -491,6 +492,7 @@ pub fn quat_mul_pure<S: Scalar>(q: &Vector4<S>, w: &Vector3<S>) -> Vector4<S> {
 /// product runs a `gemv` that multiplies by `α = 1` and `β` in the scalar's own
 /// arithmetic, which with dual numbers costs a pass over every derivative lane each
 /// (measured: 29 % of the instructions of the INS model in its Jacobians).
+#[inline(always)]
 pub fn rotate<S: Scalar>(m: &Matrix3<S>, v: &Vector3<S>) -> Vector3<S> {
     Vector3::new(
         m[(0, 0)] * v[0] + m[(0, 1)] * v[1] + m[(0, 2)] * v[2],
@@ -500,6 +502,7 @@ pub fn rotate<S: Scalar>(m: &Matrix3<S>, v: &Vector3<S>) -> Vector3<S> {
 }
 
 /// `mᵀ v` for a 3×3 matrix, written out (see [`rotate`]).
+#[inline(always)]
 pub fn rotate_transposed<S: Scalar>(m: &Matrix3<S>, v: &Vector3<S>) -> Vector3<S> {
     Vector3::new(
         m[(0, 0)] * v[0] + m[(1, 0)] * v[1] + m[(2, 0)] * v[2],
@@ -585,6 +588,7 @@ pub fn quat_log<S: Scalar>(q: &Vector4<S>) -> Vector3<S> {
 
 /// Direction cosine matrix of a unit quaternion (rotates vectors from the quaternion's
 /// source frame to its target frame, e.g. body → NED).
+#[inline(always)]
 pub fn quat_to_dcm<S: Scalar>(q: &Vector4<S>) -> nalgebra::Matrix3<S> {
     let (a, b, c, d) = (q[0], q[1], q[2], q[3]);
     let (aa, bb, cc, dd) = (a * a, b * b, c * c, d * d);

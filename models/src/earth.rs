@@ -47,6 +47,7 @@ pub struct Latitude<S> {
 
 impl<S: Scalar> Latitude<S> {
     /// The terms at latitude `lat` (rad).
+    #[inline(always)]
     pub fn new(lat: S) -> Self {
         let (sin, cos) = lat.sin_cos();
         let w2 = S::one() - sin * sin * ECCENTRICITY_SQ;
@@ -64,6 +65,7 @@ impl<S: Scalar> Latitude<S> {
     }
 
     /// WGS-84 normal gravity (m/s²) at ellipsoidal height `h` (m): see [`normal_gravity`].
+    #[inline(always)]
     pub fn gravity(&self, h: S) -> S {
         let s2 = self.sin * self.sin;
         let g0 = (s2 * SOMIGLIANA_K + 1.0) * GAMMA_EQUATOR / self.w;
@@ -73,12 +75,14 @@ impl<S: Scalar> Latitude<S> {
     }
 
     /// Earth rate in NED: see [`earth_rate_ned`].
+    #[inline(always)]
     pub fn earth_rate(&self) -> Vector3<S> {
         Vector3::new(self.cos * EARTH_RATE, S::zero(), self.sin * -EARTH_RATE)
     }
 
     /// Transport rate of the NED frame at height `h` and NED velocity `v`: see
     /// [`transport_rate_ned`].
+    #[inline(always)]
     pub fn transport_rate(&self, h: S, v_ned: &Vector3<S>) -> Vector3<S> {
         let east = v_ned[1] / (self.rn + h);
         Vector3::new(east, -v_ned[0] / (self.rm + h), -east * self.sin / self.cos)

@@ -104,7 +104,10 @@ where
     P: Propagator<N, U>,
 {
     let seeded = SVector::<Dual<K>, N>::from_fn(|i, _| Dual::variable(x[i], i));
-    let rate = propagator.linearization_rate(&seeded, &lift(u), t)?;
+    // Borrowed, not moved out of the `Option`: a `Dual<K>` vector is kilobytes.
+    let Some(rate) = &propagator.linearization_rate(&seeded, &lift(u), t) else {
+        return None;
+    };
     let a = SMatrix::<f64, K, K>::from_fn(|r, c| rate[r].eps[c] * dt);
     Some((a, euler_input_jacobian(propagator, x, u, t, dt)?))
 }
@@ -121,7 +124,9 @@ where
     P: Propagator<N, U>,
 {
     let seeded = seed(u);
-    let rate = propagator.linearization_rate(&lift(x), &seeded, t)?;
+    let Some(rate) = &propagator.linearization_rate(&lift(x), &seeded, t) else {
+        return None;
+    };
     Some(SMatrix::<f64, K, U>::from_fn(|r, c| rate[r].eps[c] * dt))
 }
 
