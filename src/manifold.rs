@@ -9,7 +9,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 
 use crate::autodiff::jacobian;
-use crate::backend::{sparse_sandwich, symmetrize};
+use crate::backend::{sparse_left_product, sparse_right_product, sparse_sandwich, symmetrize};
 use crate::dual::Dual;
 use crate::scalar::lift;
 
@@ -44,6 +44,27 @@ pub trait StateSpace<const N: usize, const D: usize> {
     /// through `⊞` with `D` lanes; a space may use fewer (same bits).
     fn ambient_of_tangent(&self, x: &SVector<f64, N>) -> SMatrix<f64, N, D> {
         chart_jacobian(self, &Euclidean, x)
+    }
+
+    /// `J M` with `J` = [`StateSpace::tangent_of_ambient`] (`D×C`): ambient columns read
+    /// in the tangent space at `x`. A space may use its structure (same values).
+    fn tangent_of_ambient_times<const C: usize>(
+        &self,
+        x: &SVector<f64, N>,
+        m: &SMatrix<f64, N, C>,
+    ) -> SMatrix<f64, D, C> {
+        sparse_left_product(&self.tangent_of_ambient(x), m)
+    }
+
+    /// `M E` with `E` = [`StateSpace::ambient_of_tangent`] (`R×D`): a map of ambient
+    /// vectors applied to tangent perturbations at `x`. A space may use its structure
+    /// (same values).
+    fn times_ambient_of_tangent<const R: usize>(
+        &self,
+        x: &SVector<f64, N>,
+        m: &SMatrix<f64, R, N>,
+    ) -> SMatrix<f64, R, D> {
+        sparse_right_product(m, &self.ambient_of_tangent(x))
     }
 
     /// A symmetric ambient covariance `P` (`N×N`) read in the tangent space at `x`:
@@ -99,6 +120,26 @@ impl<const N: usize> StateSpace<N, N> for Euclidean {
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct QuaternionBlock<const AT: usize, const N: usize, const D: usize>;
 
+impl<const AT: usize, const N: usize, const D: usize> QuaternionBlock<AT, N, D> {
+    /// `Jq = ∂[(q + ε) ⊟ q]/∂ε` (3×4) at `x`'s quaternion: autodiff with four lanes through
+    /// the quaternion's `⊟` alone.
+    fn rotation_of_quaternion(&self, x: &SVector<f64, N>) -> SMatrix<f64, 3, 4> {
+        let q = Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]);
+        let base = lift::<Dual<4>, 4>(&q);
+        let moved = Vector4::from_fn(|k, _| Dual::variable(q[k], k));
+        let d = QuaternionBlock::<0, 4, 3>.minus(&moved, &base);
+        SMatrix::from_fn(|r, k| d[r].eps[k])
+    }
+
+    /// `Eq = ∂(q ⊞ δ)/∂δ` (4×3) at `δ = 0`: three lanes through the quaternion's `⊞`.
+    fn quaternion_of_rotation(&self, x: &SVector<f64, N>) -> SMatrix<f64, 4, 3> {
+        let q = Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]);
+        let delta = Vector3::from_fn(|k, _| Dual::<3>::variable(0.0, k));
+        let moved = QuaternionBlock::<0, 4, 3>.plus(&lift(&q), &delta);
+        SMatrix::from_fn(|r, k| moved[r].eps[k])
+    }
+}
+
 impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
     for QuaternionBlock<AT, N, D>
 {
@@ -142,12 +183,7 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
     /// The Euclidean rows are the identity; only the quaternion's four lanes are seeded
     /// through `⊟` (instead of `N`).
     fn tangent_of_ambient(&self, x: &SVector<f64, N>) -> SMatrix<f64, D, N> {
-        let base = lift::<Dual<4>, N>(x);
-        let mut moved = base;
-        for k in 0..4 {
-            moved[AT + k] = Dual::variable(x[AT + k], k);
-        }
-        let d = self.minus(&moved, &base);
+        let jq = self.rotation_of_quaternion(x);
         let mut j = SMatrix::<f64, D, N>::zeros();
         for i in 0..AT {
             j[(i, i)] = 1.0;
@@ -155,22 +191,14 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         for i in AT + 4..N {
             j[(i - 1, i)] = 1.0;
         }
-        for r in 0..3 {
-            for k in 0..4 {
-                j[(AT + r, AT + k)] = d[AT + r].eps[k];
-            }
-        }
+        j.fixed_view_mut::<3, 4>(AT, AT).copy_from(&jq);
         j
     }
 
     /// The Euclidean columns are the identity; only the rotation vector's three lanes are
     /// seeded through `⊞` (instead of `D`).
     fn ambient_of_tangent(&self, x: &SVector<f64, N>) -> SMatrix<f64, N, D> {
-        let mut delta = SVector::<Dual<3>, D>::zeros();
-        for k in 0..3 {
-            delta[AT + k] = Dual::variable(0.0, k);
-        }
-        let moved = self.plus(&lift::<Dual<3>, N>(x), &delta);
+        let eq = self.quaternion_of_rotation(x);
         let mut e = SMatrix::<f64, N, D>::zeros();
         for i in 0..AT {
             e[(i, i)] = 1.0;
@@ -178,12 +206,39 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         for i in AT + 4..N {
             e[(i, i - 1)] = 1.0;
         }
-        for r in 0..4 {
-            for k in 0..3 {
-                e[(AT + r, AT + k)] = moved[AT + r].eps[k];
-            }
-        }
+        e.fixed_view_mut::<4, 3>(AT, AT).copy_from(&eq);
         e
+    }
+
+    /// Row by row: the Euclidean rows of `M` copied, the rotation rows `Jq M_q`.
+    fn tangent_of_ambient_times<const C: usize>(
+        &self,
+        x: &SVector<f64, N>,
+        m: &SMatrix<f64, N, C>,
+    ) -> SMatrix<f64, D, C> {
+        let jq = self.rotation_of_quaternion(x);
+        let rotation = jq * m.fixed_view::<4, C>(AT, 0);
+        SMatrix::from_fn(|r, c| match r {
+            r if r < AT => m[(r, c)],
+            r if r < AT + 3 => rotation[(r - AT, c)],
+            r => m[(r + 1, c)],
+        })
+    }
+
+    /// Column by column: the Euclidean columns of `M` copied, the rotation columns
+    /// `M_q Eq`.
+    fn times_ambient_of_tangent<const R: usize>(
+        &self,
+        x: &SVector<f64, N>,
+        m: &SMatrix<f64, R, N>,
+    ) -> SMatrix<f64, R, D> {
+        let eq = self.quaternion_of_rotation(x);
+        let rotation = m.fixed_view::<R, 4>(0, AT) * eq;
+        SMatrix::from_fn(|r, c| match c {
+            c if c < AT => m[(r, c)],
+            c if c < AT + 3 => rotation[(r, c - AT)],
+            c => m[(r, c + 1)],
+        })
     }
 
     /// Block by block: the Euclidean rows and columns of `P` are copied, the quaternion's
@@ -195,10 +250,7 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         x: &SVector<f64, N>,
         p: &SMatrix<f64, N, N>,
     ) -> SMatrix<f64, D, D> {
-        let jq: SMatrix<f64, 3, 4> = self
-            .tangent_of_ambient(x)
-            .fixed_view::<3, 4>(AT, AT)
-            .into_owned();
+        let jq = self.rotation_of_quaternion(x);
         let mut out = SMatrix::<f64, D, D>::zeros();
         // Column by column over the Euclidean tangent indices (ambient `d` before the
         // quaternion, `d + 1` after it): the Euclidean rows copied, the rotation rows
@@ -833,6 +885,23 @@ mod tests {
         let got = sp.tangent_covariance(&x, &p);
         assert!((got - want).amax() < 1e-14 * want.amax(), "{got} vs {want}");
         assert_eq!(got, got.transpose());
+    }
+
+    /// The quaternion block's structured chart products equal the products with its
+    /// chart Jacobians.
+    #[test]
+    fn quaternion_chart_products_are_the_jacobian_products() {
+        let sp = QuaternionBlock::<2, 8, 7>;
+        let q = quat_exp(&Vector3::new(0.4, 0.1, -0.7)) * 1.01;
+        let x = SVector::<f64, 8>::from_column_slice(&[1.0, 2.0, q[0], q[1], q[2], q[3], 3.0, 4.0]);
+        let m = SMatrix::<f64, 8, 5>::from_fn(|r, c| ((r * 5 + c * 3) % 11) as f64 / 11.0 - 0.4);
+        let want = sp.tangent_of_ambient(&x) * m;
+        let got = sp.tangent_of_ambient_times(&x, &m);
+        assert!((got - want).amax() < 1e-15, "{got} vs {want}");
+        let m = m.transpose();
+        let want = m * sp.ambient_of_tangent(&x);
+        let got = sp.times_ambient_of_tangent(&x, &m);
+        assert!((got - want).amax() < 1e-15, "{got} vs {want}");
     }
 
     #[test]

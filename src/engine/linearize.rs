@@ -3,7 +3,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use crate::autodiff::{jacobian, seed};
-use crate::backend::{sparse_left_product, sparse_right_product, sparse_sandwich};
+use crate::backend::sparse_sandwich;
 use crate::dual::Dual;
 use crate::engine::{InputNoiseScaling, ProcessNoise};
 use crate::manifold::{chart_jacobian, StateSpace};
@@ -45,11 +45,10 @@ where
         // E = ∂(x ⊞ δ)/∂δ at x and T = ∂(y ⊟ x⁺)/∂y at the Euler point x⁺. The same
         // derivatives as seeding δ (or u) through ⊞, the Euler map and ⊟, at the cost of
         // the ambient passes through `f` and two small chart Jacobians.
-        let to_tangent = chart.tangent_of_ambient(&propagator.linearization_map(x, u, t, dt));
-        let from_tangent = chart.ambient_of_tangent(x);
-        let moved = from_tangent + sparse_right_product(&a, &from_tangent);
-        let phi = sparse_left_product(&to_tangent, &moved);
-        (phi, sparse_left_product(&to_tangent, &g))
+        let center = propagator.linearization_map(x, u, t, dt);
+        let moved = chart.ambient_of_tangent(x) + chart.times_ambient_of_tangent(x, &a);
+        let phi = chart.tangent_of_ambient_times(&center, &moved);
+        (phi, chart.tangent_of_ambient_times(&center, &g))
     } else {
         let center = propagator.linearization_map(x, u, t, dt);
         let phi = jacobian(&SVector::<f64, K>::zeros(), |d| {
@@ -153,7 +152,7 @@ where
     if let Some(g) = euler_input_jacobian::<P, N, N, U>(propagator, x, u, t, dt) {
         // The chain rule, as for Φ in `step_jacobians`: G = T (∂f/∂u)ΔT, T at x⁺.
         let center = propagator.linearization_map(x, u, t, dt);
-        return sparse_left_product(&chart.tangent_of_ambient(&center), &g);
+        return chart.tangent_of_ambient_times(&center, &g);
     }
     let center = propagator.linearization_map(x, u, t, dt);
     jacobian(u, |ud| {
