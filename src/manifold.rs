@@ -295,12 +295,22 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
             }
         };
         let point = |i: usize| quaternion(&points[i]);
+        // The iteration starts from the chordal mean (the weighted sum of the points'
+        // quaternions, signs aligned with the start's, normalised): nearer the Karcher
+        // mean than `start` (RD-08: a pass fewer in a third of the UKF's means).
+        let q0 = quaternion(start);
+        let mut chordal = Vector4::zeros();
+        for (i, w) in weights.iter().enumerate() {
+            let p = point(i);
+            chordal += if p.dot(&q0) < 0.0 { -p * *w } else { p * *w };
+        }
+        let chordal = quat_normalize(&chordal);
         let (q, settled) = karcher_iterate(
             &rotation,
             points.len(),
             point,
             weights,
-            quaternion(start),
+            if chordal.iter().all(|c| c.is_finite()) { chordal } else { q0 },
             relative,
             &mut write,
         );
