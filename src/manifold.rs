@@ -305,12 +305,17 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
             chordal += if p.dot(&q0) < 0.0 { -p * *w } else { p * *w };
         }
         let chordal = quat_normalize(&chordal);
+        let from = if chordal.iter().all(|c| c.is_finite()) {
+            chordal
+        } else {
+            q0
+        };
         let (q, settled) = karcher_iterate(
             &rotation,
             points.len(),
             point,
             weights,
-            if chordal.iter().all(|c| c.is_finite()) { chordal } else { q0 },
+            from,
             relative,
             &mut write,
         );

@@ -164,6 +164,7 @@ impl<M> Continuous<M> {
 }
 
 /// One RK4 step of `model` with the input held over the step.
+#[inline(always)]
 pub fn rk4_step<M, S, const N: usize, const U: usize>(
     model: &M,
     x: &SVector<S, N>,
@@ -200,6 +201,7 @@ where
 }
 
 impl<M: ProcessModel<N, U>, const N: usize, const U: usize> Propagator<N, U> for Continuous<M> {
+    #[inline(always)]
     fn propagate<S: Scalar>(
         &self,
         x: &SVector<S, N>,
@@ -230,6 +232,7 @@ impl<M: ProcessModel<N, U>, const N: usize, const U: usize> Propagator<N, U> for
         self.transition
     }
 
+    #[inline(always)]
     fn linearization_rate<S: Scalar>(
         &self,
         x: &SVector<S, N>,

@@ -164,3 +164,41 @@ fn longitude_residual_wraps() {
     );
     assert!((r[1] - (6.0 - std::f64::consts::TAU)).abs() < 1e-12);
 }
+
+/// The engines run the model's dual pass and its RK4 steps SIMD-dispatched (AVX2 where
+/// the CPU has it): the same operations in the same order (no fused multiply-add), so the
+/// same bits as the baseline build's code. Checked here against pulp's scalar path.
+#[test]
+fn dispatched_model_passes_are_the_same_bits() {
+    use fusekit::autodiff::seed;
+    use fusekit::scalar::lift;
+    use fusekit::{Continuous, Dual, Propagator};
+    let wide = pulp::Arch::new();
+    let propagator = Continuous::new(Ins);
+    for (x, u, _) in samples() {
+        let dual = |arch: pulp::Arch| {
+            arch.dispatch(
+                #[inline(always)]
+                || Ins.derivative::<Dual<NX>>(&seed(&x), &lift(&u), 0.0),
+            )
+        };
+        let (a, b) = (dual(pulp::Arch::Scalar), dual(wide));
+        for (p, q) in a.iter().zip(b.iter()) {
+            assert_eq!(p.re.to_bits(), q.re.to_bits());
+            for (e, f) in p.eps.iter().zip(&q.eps) {
+                assert_eq!(e.to_bits(), f.to_bits());
+            }
+        }
+        let step = |arch: pulp::Arch| {
+            arch.dispatch(
+                #[inline(always)]
+                || propagator.propagate(&x, &u, 0.0, 0.01),
+            )
+        };
+        let (a, b) = (step(pulp::Arch::Scalar), step(wide));
+        assert!(a
+            .iter()
+            .zip(b.iter())
+            .all(|(p, q)| p.to_bits() == q.to_bits()));
+    }
+}

@@ -48,6 +48,7 @@ impl Ins {
     /// The body→NED rotation of state `x`, from its quaternion scaled to unit norm (so that
     /// a quaternion slightly off the unit sphere does not scale the specific force, and the
     /// norm direction stays decoupled from velocity in F).
+    #[inline(always)]
     pub fn dcm<S: Scalar>(x: &SVector<S, NX>) -> Matrix3<S> {
         let q = quaternion(x);
         let inv_norm2 = S::one() / q.dot(&q);
@@ -56,11 +57,13 @@ impl Ins {
 }
 
 /// The quaternion block of a state.
+#[inline(always)]
 pub fn quaternion<S: Scalar>(x: &SVector<S, NX>) -> Vector4<S> {
     Vector4::new(x[QUAT], x[QUAT + 1], x[QUAT + 2], x[QUAT + 3])
 }
 
 impl ProcessModel<NX, NU> for Ins {
+    #[inline(always)]
     fn derivative<S: Scalar>(
         &self,
         x: &SVector<S, NX>,

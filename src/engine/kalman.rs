@@ -7,7 +7,7 @@ use super::linearize::{process_noise, step_jacobians};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
-use crate::backend::{sparse_sandwich, symmetrize, Backend, NalgebraFixed};
+use crate::backend::{sparse_sandwich, symmetrize, vectorized, Backend, NalgebraFixed};
 use crate::dual::Dual;
 use crate::error::{check_bounded, check_finite, FilterError, Result};
 use crate::manifold::{chart_jacobian, Euclidean, StateSpace};
@@ -236,7 +236,11 @@ where
         if dt == 0.0 {
             return Ok(());
         }
-        let mut x = self.propagator.propagate(&self.x, u, self.t, dt);
+        let mut x = vectorized(
+            N * N,
+            #[inline(always)]
+            || self.propagator.propagate(&self.x, u, self.t, dt),
+        );
         let (phi, g) = step_jacobians(&self.propagator, &self.chart, &self.x, u, self.t, dt);
         let q = process_noise(&self.noise, &self.space, &self.chart, &self.x, &g, dt);
         let p = self.backend.propagate(&phi, &self.p, &q);

@@ -104,7 +104,11 @@ where
 {
     let seeded = SVector::<Dual<K>, N>::from_fn(|i, _| Dual::variable(x[i], i));
     // Borrowed, not moved out of the `Option`: a `Dual<K>` vector is kilobytes.
-    let Some(rate) = &propagator.linearization_rate(&seeded, &lift(u), t) else {
+    let Some(rate) = &crate::backend::vectorized(
+        K * K,
+        #[inline(always)]
+        || propagator.linearization_rate(&seeded, &lift(u), t),
+    ) else {
         return None;
     };
     let a = SMatrix::<f64, K, K>::from_fn(|r, c| rate[r].eps[c] * dt);

@@ -15,7 +15,7 @@ use super::linearize::{input_jacobian_in_chart, process_noise};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::{Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
-use crate::backend::{symmetrize, Backend, NalgebraFixed};
+use crate::backend::{symmetrize, vectorized, Backend, NalgebraFixed};
 use crate::dual::Dual;
 use crate::error::{check_bounded, check_finite, FilterError, Result};
 use crate::manifold::StateSpace;
@@ -442,9 +442,17 @@ where
         }
         let (x0, p0) = (self.x, self.p);
         let repaired = self.draw(&x0, &p0)?;
-        for i in 0..self.points.len() {
-            self.points[i] = self.propagator.propagate(&self.points[i], u, self.t, dt);
-        }
+        let (propagator, t) = (&self.propagator, self.t);
+        let points = &mut self.points;
+        vectorized(
+            N * N,
+            #[inline(always)]
+            || {
+                for point in points.iter_mut() {
+                    *point = propagator.propagate(point, u, t, dt);
+                }
+            },
+        );
         let mut x = self.mean_of_points();
         let w = self
             .weights
