@@ -2,7 +2,8 @@
 //!
 //! Warms a filter on the first 10 s of the default RD-08 flight, then runs `steps` IMU
 //! predicts (each on a fresh clone of the warmed filter) in batches of 500 and prints the
-//! median and the fastest batch's wall time per predict.
+//! median and the fastest batch's wall time per predict. A third argument `update` runs
+//! GPS updates (the next fix) instead.
 //! Wall time on a shared machine is noisy; instruction counts are not. The difference of
 //! two callgrind runs is the cost of `steps` predicts alone (BENCHMARKS.md):
 //!
@@ -45,7 +46,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &scenario.gps_model(),
         imu[k].t,
     )?;
+    let update = args.next().is_some_and(|a| a == "update");
     let u = imu_input(&imu[k], &imu[k + 1]);
+    let fix = case
+        .log
+        .gps
+        .iter()
+        .find(|f| f.t > imu[k].t)
+        .ok_or("no GPS fix after the warm-up")?;
+    let z = nalgebra::Vector3::new(fix.lat, fix.lon, fix.h);
+    let gps = scenario.gps_model();
     // Batches of 500 predicts: the median and the fastest batch (the machine is shared;
     // the fastest batch is the least disturbed one, for A/B comparisons).
     let mut checksum = 0.0;
@@ -56,7 +66,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let start = std::time::Instant::now();
         for _ in 0..n {
             let mut f = filter.clone();
-            f.predict(std::hint::black_box(&u), 0.01)?;
+            if update {
+                f.update(&gps, std::hint::black_box(&z))?;
+            } else {
+                f.predict(std::hint::black_box(&u), 0.01)?;
+            }
             checksum += f.estimate()[0];
         }
         batches.push(start.elapsed().as_secs_f64() / n as f64 * 1e6);
@@ -68,8 +82,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         b => (b[b.len() / 2], b[0]),
     };
     println!(
-        "{engine:?}: {steps} predicts, {median:.3} µs each (median batch; fastest {fastest:.3}; \
-         clone included; checksum {checksum:.6})"
+        "{engine:?}: {steps} {}, {median:.3} µs each (median batch; fastest {fastest:.3}; \
+         clone included; checksum {checksum:.6})",
+        if update { "updates" } else { "predicts" }
     );
     Ok(())
 }
