@@ -143,6 +143,7 @@ impl<const AT: usize, const N: usize, const D: usize> QuaternionBlock<AT, N, D> 
 impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
     for QuaternionBlock<AT, N, D>
 {
+    #[inline(always)]
     fn plus<S: Scalar>(&self, x: &SVector<S, N>, delta: &SVector<S, D>) -> SVector<S, N> {
         const { assert!(D + 1 == N && AT + 4 <= N, "QuaternionBlock needs D = N - 1") };
         let mut out = *x;
@@ -161,6 +162,7 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         out
     }
 
+    #[inline(always)]
     fn minus<S: Scalar>(&self, y: &SVector<S, N>, x: &SVector<S, N>) -> SVector<S, D> {
         const { assert!(D + 1 == N && AT + 4 <= N, "QuaternionBlock needs D = N - 1") };
         let mut out = SVector::<S, D>::zeros();
@@ -279,6 +281,7 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
     /// iteration moves them once, by exactly that), the Karcher iteration on the
     /// quaternion alone: its tests then run in radians, not masked by the round-off of a
     /// height in metres, and each pass costs one quaternion `⊟` per point.
+    #[inline(always)]
     fn mean_and_deviations(
         &self,
         points: &[SVector<f64, N>],
@@ -480,6 +483,7 @@ where
 /// The iteration of [`karcher_mean_within`] over `count` points read through `point`
 /// (a space may average a part of its state): the mean, and whether it was settled at a
 /// pass (then the deviations `sink(i, χᵢ ⊟ μ)` saw last are at that mean).
+#[inline(always)]
 fn karcher_iterate<Sp, F, const N: usize, const D: usize>(
     space: &Sp,
     count: usize,
@@ -534,6 +538,7 @@ where
 }
 
 /// Hamilton product `a ⊗ b` of quaternions stored scalar first.
+#[inline(always)]
 pub fn quat_mul<S: Scalar>(a: &Vector4<S>, b: &Vector4<S>) -> Vector4<S> {
     Vector4::new(
         a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
@@ -592,6 +597,7 @@ pub fn quat_normalize<S: Scalar>(q: &Vector4<S>) -> Vector4<S> {
 ///
 /// Below 0.2 rad a Taylor series is used (exact to round-off, and exact derivatives at
 /// `v = 0`).
+#[inline(always)]
 pub fn quat_exp<S: Scalar>(v: &Vector3<S>) -> Vector4<S> {
     let theta2 = v.dot(v);
     if theta2.re() < EXP_SERIES_BELOW {
@@ -627,6 +633,7 @@ const LOG_SERIES_BELOW: f64 = 0.01;
 
 /// Logarithm map: the shortest rotation vector (angle ≤ π) of a quaternion. The rotation
 /// of `q` is read whatever its norm (the logarithm of `q / |q|`).
+#[inline(always)]
 pub fn quat_log<S: Scalar>(q: &Vector4<S>) -> Vector3<S> {
     // q and −q are the same rotation: take the one with a non-negative scalar part.
     let q = if q[0].re() < 0.0 { -q } else { *q };

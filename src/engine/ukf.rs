@@ -382,13 +382,20 @@ where
             self.offsets[0] = SVector::zeros();
             k = 1;
         }
-        for i in 0..D {
-            let col: SVector<f64, D> = l.column(i) * s;
-            self.points[k + i] = self.space.plus(x, &col);
-            self.points[k + D + i] = self.space.plus(x, &(-col));
-            self.offsets[k + i] = col;
-            self.offsets[k + D + i] = -col;
-        }
+        let (space, points, offsets) = (&self.space, &mut self.points, &mut self.offsets);
+        vectorized(
+            D * D,
+            #[inline(always)]
+            || {
+                for i in 0..D {
+                    let col: SVector<f64, D> = l.column(i) * s;
+                    points[k + i] = space.plus(x, &col);
+                    points[k + D + i] = space.plus(x, &(-col));
+                    offsets[k + i] = col;
+                    offsets[k + D + i] = -col;
+                }
+            },
+        );
         Ok(repaired)
     }
 
@@ -404,12 +411,11 @@ where
             .as_ref()
             .expect("weights are set at construction");
         let start = self.points.first().copied().unwrap_or_else(SVector::zeros);
-        self.space.mean_and_deviations(
-            &self.points,
-            &w.mean,
-            &start,
-            RELATIVE,
-            &mut self.deviations,
+        let (space, points, deviations) = (&self.space, &self.points, &mut self.deviations);
+        vectorized(
+            N * N,
+            #[inline(always)]
+            || space.mean_and_deviations(points, &w.mean, &start, RELATIVE, deviations),
         )
     }
 
