@@ -63,6 +63,7 @@ pub fn quaternion<S: Scalar>(x: &SVector<S, NX>) -> Vector4<S> {
 }
 
 impl ProcessModel<NX, NU> for Ins {
+    // Inlined into the engines' SIMD-dispatched passes (see `ProcessModel`'s docs).
     #[inline(always)]
     fn derivative<S: Scalar>(
         &self,
