@@ -123,6 +123,7 @@ pub struct QuaternionBlock<const AT: usize, const N: usize, const D: usize>;
 impl<const AT: usize, const N: usize, const D: usize> QuaternionBlock<AT, N, D> {
     /// `Jq = ∂[(q + ε) ⊟ q]/∂ε` (3×4) at `x`'s quaternion: autodiff with four lanes through
     /// the quaternion's `⊟` alone.
+    #[inline(always)]
     fn rotation_of_quaternion(&self, x: &SVector<f64, N>) -> SMatrix<f64, 3, 4> {
         let q = Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]);
         let base = lift::<Dual<4>, 4>(&q);
@@ -247,6 +248,7 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
     /// are mapped by the 3×4 block `Jq` of [`StateSpace::tangent_of_ambient`]
     /// (`Jq P_qe`, `Jq P_qq Jqᵀ`). Half the instructions of the general sandwich with its
     /// Jacobian (measured on the INS: 3 008 against 5 930).
+    #[inline(always)]
     fn tangent_covariance(
         &self,
         x: &SVector<f64, N>,

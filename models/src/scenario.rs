@@ -823,6 +823,9 @@ pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
     observer: &mut dyn RunObserver,
 ) -> Result<FilterRun, FilterError> {
     let mut run = FilterRun::default();
+    // One estimate per IMU interval and the start: reserved, not regrown (each is ≈ 2 kB).
+    run.estimates
+        .reserve(imu_intervals(imu, filter.time(), t_end).count() + 1);
     let (mut predicting, mut updating) = (std::time::Duration::ZERO, std::time::Duration::ZERO);
     run.estimates.push(Estimate {
         t: filter.time(),

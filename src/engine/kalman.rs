@@ -330,7 +330,12 @@ where
     }
 
     fn covariance(&self) -> SMatrix<f64, D, D> {
-        tangent_covariance(&self.chart, &self.space, &self.x, &self.p)
+        // Dispatched: `run_filter` asks for it at every step.
+        vectorized(
+            D * D,
+            #[inline(always)]
+            || tangent_covariance(&self.chart, &self.space, &self.x, &self.p),
+        )
     }
 }
 
@@ -362,6 +367,7 @@ where
 }
 
 /// The covariance `J P Jᵀ` in the model's tangent space, `J = ∂(x ⊞_chart δ ⊟ x)/∂δ`.
+#[inline(always)]
 fn tangent_covariance<C, Sp, const N: usize, const K: usize, const D: usize>(
     chart: &C,
     space: &Sp,
