@@ -585,6 +585,17 @@ pub fn rotate_transposed<S: Scalar>(m: &Matrix3<S>, v: &Vector3<S>) -> Vector3<S
     )
 }
 
+/// `a × b`, written out (see [`rotate`]: nalgebra's `cross` stays out of line in dual
+/// arithmetic).
+#[inline(always)]
+pub fn cross<S: Scalar>(a: &Vector3<S>, b: &Vector3<S>) -> Vector3<S> {
+    Vector3::new(
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    )
+}
+
 /// Conjugate (the inverse of a unit quaternion).
 pub fn quat_conj<S: Scalar>(q: &Vector4<S>) -> Vector4<S> {
     Vector4::new(q[0], -q[1], -q[2], -q[3])
@@ -945,6 +956,8 @@ mod tests {
         let v = Vector3::new(1.5, -0.25, 0.75);
         assert!((rotate(&m, &v) - m * v).amax() < 1e-15);
         assert!((rotate_transposed(&m, &v) - m.transpose() * v).amax() < 1e-15);
+        let w = m.column(0).into_owned();
+        assert_eq!(cross(&w, &v), w.cross(&v));
     }
 
     #[test]

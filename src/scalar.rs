@@ -221,6 +221,7 @@ impl Scalar for f64 {
 }
 
 /// Lifts an `f64` vector to constants of scalar `S`.
+#[inline(always)]
 pub fn lift<S: Scalar, const N: usize>(v: &SVector<f64, N>) -> SVector<S, N> {
     v.map(S::from_f64)
 }

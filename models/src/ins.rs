@@ -10,7 +10,7 @@
 //! autodiff. Its state space is [`InsSpace`]: Euclidean but for the quaternion, whose
 //! tangent is a body-frame rotation vector (15 tangent coordinates).
 
-use fusekit::manifold::{quat_mul_pure, rotate, rotate_transposed, QuaternionBlock};
+use fusekit::manifold::{cross, quat_mul_pure, rotate, rotate_transposed, QuaternionBlock};
 use fusekit::{MeasurementModel, ProcessModel, Scalar};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
@@ -90,7 +90,7 @@ impl ProcessModel<NX, NU> for Ins {
         let w_en = geo.transport_rate(h, &v);
 
         // Erratum 1: gravity added, rotation term −(2ω_ie + ω_en) × v.
-        let mut v_dot = rotate(&c_bn, &f_b) - (w_ie + w_ie + w_en).cross(&v);
+        let mut v_dot = rotate(&c_bn, &f_b) - cross(&(w_ie + w_ie + w_en), &v);
         v_dot[2] += geo.gravity(h);
 
         // φ̇ = v_N/(R_M+h) = −ω_en,E;  λ̇ = v_E/((R_N+h) cos φ) = ω_en,N / cos φ.
