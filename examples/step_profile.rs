@@ -48,13 +48,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     let update = args.next().is_some_and(|a| a == "update");
     let u = imu_input(&imu[k], &imu[k + 1]);
-    let fix = case
-        .log
-        .gps
-        .iter()
-        .find(|f| f.t > imu[k].t)
-        .ok_or("no GPS fix after the warm-up")?;
-    let z = nalgebra::Vector3::new(fix.lat, fix.lon, fix.h);
+    let z = match case.log.gps.iter().find(|f| f.t > imu[k].t) {
+        Some(fix) => nalgebra::Vector3::new(fix.lat, fix.lon, fix.h),
+        None if update => return Err("no GPS fix after the warm-up".into()),
+        None => nalgebra::Vector3::zeros(),
+    };
     let gps = scenario.gps_model();
     // Batches of 500 predicts: the median and the fastest batch (the machine is shared;
     // the fastest batch is the least disturbed one, for A/B comparisons).

@@ -46,8 +46,8 @@ pub trait StateSpace<const N: usize, const D: usize> {
         chart_jacobian(self, &Euclidean, x)
     }
 
-    /// `J M` with `J` = [`StateSpace::tangent_of_ambient`] (`D×C`): ambient columns read
-    /// in the tangent space at `x`. A space may use its structure (same values).
+    /// `J M` (`D×C`) with `J` = [`StateSpace::tangent_of_ambient`] at `x`: ambient
+    /// columns read in the tangent space. A space may use its structure (same values).
     fn tangent_of_ambient_times<const C: usize>(
         &self,
         x: &SVector<f64, N>,
@@ -56,8 +56,8 @@ pub trait StateSpace<const N: usize, const D: usize> {
         sparse_left_product(&self.tangent_of_ambient(x), m)
     }
 
-    /// `M E` with `E` = [`StateSpace::ambient_of_tangent`] (`R×D`): a map of ambient
-    /// vectors applied to tangent perturbations at `x`. A space may use its structure
+    /// `M E` (`R×D`) with `E` = [`StateSpace::ambient_of_tangent`] at `x`: a map of
+    /// ambient vectors applied to tangent perturbations. A space may use its structure
     /// (same values).
     fn times_ambient_of_tangent<const R: usize>(
         &self,
@@ -133,6 +133,7 @@ impl<const AT: usize, const N: usize, const D: usize> QuaternionBlock<AT, N, D> 
     }
 
     /// `Eq = ∂(q ⊞ δ)/∂δ` (4×3) at `δ = 0`: three lanes through the quaternion's `⊞`.
+    #[inline(always)]
     fn quaternion_of_rotation(&self, x: &SVector<f64, N>) -> SMatrix<f64, 4, 3> {
         let q = Vector4::new(x[AT], x[AT + 1], x[AT + 2], x[AT + 3]);
         let delta = Vector3::from_fn(|k, _| Dual::<3>::variable(0.0, k));
@@ -303,15 +304,17 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         // The iteration starts from the chordal mean (the weighted sum of the points'
         // quaternions, signs aligned with the start's, normalised): nearer the Karcher
         // mean than `start` (RD-08: a pass fewer in a third of the UKF's means).
+        // When the weighted sum nearly cancels (negative weights, wide spreads) it points
+        // nowhere in particular: then the start is kept.
         let q0 = quaternion(start);
         let mut chordal = Vector4::zeros();
-        for (i, w) in weights.iter().enumerate() {
-            let p = point(i);
+        for (p, w) in points.iter().zip(weights) {
+            let p = quaternion(p);
             chordal += if p.dot(&q0) < 0.0 { -p * *w } else { p * *w };
         }
-        let chordal = quat_normalize(&chordal);
-        let from = if chordal.iter().all(|c| c.is_finite()) {
-            chordal
+        let norm = chordal.norm();
+        let from = if norm > 0.5 && norm.is_finite() {
+            chordal / norm
         } else {
             q0
         };
@@ -434,9 +437,9 @@ where
 /// end when the iteration stopped by [`karcher_mean`]'s tests instead). `relative = 0`
 /// is [`karcher_mean`].
 ///
-/// The UKF uses `relative = 1e-8`: its mean is then off the exact Karcher mean by less
-/// than 1e-8 of the sigma points' spread, and the pass that only confirms convergence is
-/// saved.
+/// The UKF uses `relative = 1e-8`: its mean then leaves a Karcher residual below 1e-8 of
+/// the points' spread so defined (about the start, weights taken by magnitude), and the
+/// pass that only confirms convergence is saved.
 pub fn karcher_mean_within<Sp, const N: usize, const D: usize>(
     space: &Sp,
     points: &[SVector<f64, N>],
@@ -448,33 +451,21 @@ pub fn karcher_mean_within<Sp, const N: usize, const D: usize>(
 where
     Sp: StateSpace<N, D> + ?Sized,
 {
-    let point = |i: usize| points[i];
-    let Some(devs) = deviations else {
-        return karcher_iterate(
-            space,
-            points.len(),
-            point,
-            weights,
-            start,
-            relative,
-            |_, _| {},
-        )
-        .0;
-    };
+    let mut devs = deviations;
     let (mu, settled) = karcher_iterate(
         space,
         points.len(),
-        point,
+        |i| points[i],
         weights,
         start,
         relative,
         |i, d| {
-            if let Some(slot) = devs.get_mut(i) {
+            if let Some(slot) = devs.as_deref_mut().and_then(|devs| devs.get_mut(i)) {
                 *slot = *d;
             }
         },
     );
-    if !settled {
+    if let (false, Some(devs)) = (settled, devs) {
         for (dev, pt) in devs.iter_mut().zip(points) {
             *dev = space.minus(pt, &mu);
         }
@@ -516,8 +507,9 @@ where
             sink(i, &d);
         }
         // The deviations just seen are at `μ`: when the step is negligible, stop here.
-        // (`relative = 0` accepts only an exact zero step.)
-        if (0..D).all(|j| step[j].abs() <= relative * spread[j].sqrt()) {
+        let settled = relative > 0.0
+            && (0..D).all(|j| step[j].is_finite() && step[j].abs() <= relative * spread[j].sqrt());
+        if settled {
             return (mu, true);
         }
         mu = space.plus(&mu, &step);
@@ -716,7 +708,10 @@ mod tests {
     #[test]
     fn exp_and_log_series_are_the_closed_forms() {
         let axis = Vector3::new(0.48, -0.6, 0.64);
-        for theta in [1e-9, 1e-3, 0.05, 0.1, 0.15, 0.1999, 0.2001, 0.3] {
+        // The exponential switches at θ = 0.2, the logarithm at θ = 2 atan(0.1) ≈ 0.19934.
+        for theta in [
+            1e-9, 1e-3, 0.05, 0.1, 0.15, 0.199, 0.1995, 0.1999, 0.2001, 0.3,
+        ] {
             let v: Vector3<Dual<3>> = Vector3::from_fn(|i, _| Dual::variable(axis[i] * theta, i));
             let closed = {
                 let t = v.dot(&v).sqrt();
@@ -841,23 +836,30 @@ mod tests {
     #[test]
     fn quaternion_block_mean_is_the_karcher_mean() {
         let sp = QuaternionBlock::<1, 6, 5>;
-        for scale in [1e-4, 0.05, 0.4] {
+        for (scale, relative) in [
+            (1e-4, 0.0),
+            (0.05, 0.0),
+            (0.4, 0.0),
+            (0.05, 1e-8),
+            (0.4, 1e-8),
+        ] {
             let (points, weights) = sigma_like(scale);
             let reference = karcher_mean(&sp, &points, &weights, points[0]);
             let mut devs = vec![SVector::<f64, 5>::zeros(); points.len()];
-            let mu = sp.mean_and_deviations(&points, &weights, &points[0], 0.0, &mut devs);
+            let mu = sp.mean_and_deviations(&points, &weights, &points[0], relative, &mut devs);
             let gap = sp.minus(&mu, &reference);
-            assert!(gap.fixed_rows::<3>(1).amax() < 1e-13, "{scale}: {gap}");
+            let (rotation, position) = if relative > 0.0 {
+                (1e-9, 1e-7)
+            } else {
+                (1e-13, 1e-11)
+            };
+            assert!(gap.fixed_rows::<3>(1).amax() < rotation, "{scale}: {gap}");
             assert!(
-                gap[0].abs() < 1e-11 && gap[4].abs() < 1e-10,
+                gap[0].abs() < position && gap[4].abs() < 1e-10,
                 "{scale}: {gap}"
             );
             for (d, p) in devs.iter().zip(&points) {
-                assert!(
-                    (d - sp.minus(p, &mu)).amax() < 1e-12,
-                    "{d} vs {}",
-                    sp.minus(p, &mu)
-                );
+                assert_eq!(*d, sp.minus(p, &mu), "{scale}, {relative}");
             }
         }
     }
@@ -883,7 +885,7 @@ mod tests {
         let rounds = counting.0.get() / points.len();
         // The full mean's deviations would take one more pass at its mean.
         assert!(
-            rounds < full_rounds + 1,
+            rounds <= full_rounds,
             "{rounds} vs {full_rounds} + 1 passes"
         );
         let sp = QuaternionBlock::<1, 6, 5>;

@@ -174,6 +174,10 @@ fn dispatched_model_passes_are_the_same_bits() {
     use fusekit::scalar::lift;
     use fusekit::{Continuous, Dual, Propagator};
     let wide = pulp::Arch::new();
+    #[cfg(target_arch = "x86_64")]
+    if !std::arch::is_x86_feature_detected!("avx2") {
+        eprintln!("no AVX2 here: the comparison is of the scalar path with itself");
+    }
     let propagator = Continuous::new(Ins);
     for (x, u, _) in samples() {
         let dual = |arch: pulp::Arch| {

@@ -46,7 +46,11 @@ where
         // derivatives as seeding δ (or u) through ⊞, the Euler map and ⊟, at the cost of
         // the ambient passes through `f` and two small chart Jacobians.
         let center = propagator.linearization_map(x, u, t, dt);
-        let moved = chart.ambient_of_tangent(x) + chart.times_ambient_of_tangent(x, &a);
+        let mut identity_plus_a = a;
+        for i in 0..N {
+            identity_plus_a[(i, i)] += 1.0;
+        }
+        let moved = chart.times_ambient_of_tangent(x, &identity_plus_a);
         let phi = chart.tangent_of_ambient_times(&center, &moved);
         (phi, chart.tangent_of_ambient_times(&center, &g))
     } else {
