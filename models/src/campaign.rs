@@ -23,6 +23,7 @@ use serde::Serialize;
 
 use crate::ins::{NE, NZ};
 use crate::metrics::{nees_series, RunMetrics};
+use crate::report::markdown_table;
 use crate::rocket::Trajectory;
 use crate::scenario::{CaseError, EngineKind, Scenario};
 
@@ -321,29 +322,7 @@ pub fn campaign_table(report: &CampaignReport) -> String {
             ]
         })
         .collect();
-    let widths: Vec<usize> = (0..header.len())
-        .map(|c| {
-            rows.iter()
-                .map(|r| r[c].chars().count())
-                .chain([header[c].chars().count()])
-                .max()
-                .unwrap_or(0)
-        })
-        .collect();
-    let line = |cells: &[&str]| {
-        let padded: Vec<String> = cells
-            .iter()
-            .zip(&widths)
-            .map(|(c, &w)| format!("{c}{}", " ".repeat(w - c.chars().count())))
-            .collect();
-        format!("| {} |\n", padded.join(" | "))
-    };
-    let mut out = line(&header);
-    let rules: Vec<String> = widths.iter().map(|&w| "-".repeat(w)).collect();
-    out += &line(&rules.iter().map(String::as_str).collect::<Vec<_>>());
-    for r in &rows {
-        out += &line(&r.iter().map(String::as_str).collect::<Vec<_>>());
-    }
+    let mut out = markdown_table(&header, &rows);
     for r in report.rows.iter().filter(|r| r.nees_non_finite > 0) {
         out += &format!(
             "\n{}: {} NEES values skipped (singular covariance)",

@@ -168,39 +168,49 @@ pub fn format_table(runs: &[(String, RunMetrics)]) -> String {
             }),
         ),
     ];
+    let header: Vec<&str> = std::iter::once("")
+        .chain(runs.iter().map(|(name, _)| name.as_str()))
+        .collect();
     let cells: Vec<Vec<String>> = rows
         .iter()
-        .map(|(_, f)| runs.iter().map(|(_, m)| f(m)).collect())
+        .map(|(label, f)| {
+            std::iter::once(label.to_string())
+                .chain(runs.iter().map(|(_, m)| f(m)))
+                .collect()
+        })
         .collect();
-    let label_w = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);
-    let col_w: Vec<usize> = (0..runs.len())
-        .map(|j| {
-            cells
-                .iter()
-                .map(|r| r[j].chars().count())
-                .chain([runs[j].0.chars().count()])
+    markdown_table(&header, &cells)
+}
+
+/// A Markdown table: the header, a rule, the rows; every column padded to its widest cell.
+pub fn markdown_table(header: &[&str], rows: &[Vec<String>]) -> String {
+    let widths: Vec<usize> = (0..header.len())
+        .map(|c| {
+            rows.iter()
+                .filter_map(|r| r.get(c))
+                .map(|s| s.chars().count())
+                .chain([header[c].chars().count()])
                 .max()
                 .unwrap_or(0)
         })
         .collect();
-    let pad = |s: &str, w: usize| format!("{s}{}", " ".repeat(w.saturating_sub(s.chars().count())));
+    let push_row = |out: &mut String, cells: &mut dyn Iterator<Item = &str>| {
+        out.push('|');
+        for (cell, w) in cells.zip(&widths) {
+            let pad = w.saturating_sub(cell.chars().count());
+            let _ = write!(out, " {cell}{} |", " ".repeat(pad));
+        }
+        out.push('\n');
+    };
     let mut out = String::new();
-    let _ = write!(out, "| {} |", pad("", label_w));
-    for (j, (name, _)) in runs.iter().enumerate() {
-        let _ = write!(out, " {} |", pad(name, col_w[j]));
-    }
-    out.push('\n');
-    let _ = write!(out, "|{}|", "-".repeat(label_w + 2));
-    for w in &col_w {
+    push_row(&mut out, &mut header.iter().copied());
+    out.push('|');
+    for w in &widths {
         let _ = write!(out, "{}|", "-".repeat(w + 2));
     }
     out.push('\n');
-    for ((label, _), row) in rows.iter().zip(&cells) {
-        let _ = write!(out, "| {} |", pad(label, label_w));
-        for (j, c) in row.iter().enumerate() {
-            let _ = write!(out, " {} |", pad(c, col_w[j]));
-        }
-        out.push('\n');
+    for row in rows {
+        push_row(&mut out, &mut row.iter().map(String::as_str));
     }
     out
 }
@@ -502,4 +512,19 @@ pub fn write_figures(
             .collect(),
     )?;
     Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::markdown_table;
+
+    #[test]
+    fn markdown_table_pads_columns_to_their_widest_cell() {
+        let rows = vec![
+            vec!["xyz".to_string(), "1".to_string()],
+            vec!["µ".to_string(), "22".to_string()],
+        ];
+        let want = "| a   | long |\n|-----|------|\n| xyz | 1    |\n| µ   | 22   |\n";
+        assert_eq!(markdown_table(&["a", "long"], &rows), want);
+    }
 }
