@@ -22,7 +22,7 @@ use fusekit::montecarlo::{
 use serde::Serialize;
 
 use crate::ins::{NE, NZ};
-use crate::metrics::{nees_series, RunMetrics};
+use crate::metrics::RunMetrics;
 use crate::report::markdown_table;
 use crate::rocket::Trajectory;
 use crate::scenario::{CaseError, EngineKind, Scenario};
@@ -32,13 +32,8 @@ use crate::scenario::{CaseError, EngineKind, Scenario};
 pub struct RowSample {
     /// The row's label ("EKF + GPS", "EKF + GPS + RTS", "INS only", …).
     pub label: String,
-    /// Its scores.
+    /// Its scores, with the NEES series ([`RunMetrics::nees`]).
     pub metrics: RunMetrics,
-    /// NEES (15 dof) at every estimate (NaN where P was singular).
-    pub nees: Vec<f64>,
-    /// Time-averaged NEES of each 3-state block (velocity, position, attitude, gyro
-    /// bias, accelerometer bias; 3 dof each).
-    pub block_nees: [f64; 5],
     /// NIS (3 dof) of every accepted GPS update.
     pub nis: Vec<f64>,
 }
@@ -143,15 +138,10 @@ pub fn run_campaign<O: Observer + ?Sized>(
         let rows = s.compare(&case, engines, &mut ())?;
         Ok(rows
             .into_iter()
-            .map(|r| {
-                let (nees, block_nees) = nees_series(&r.run, &case.truth);
-                RowSample {
-                    nees,
-                    block_nees,
-                    nis: r.run.accepted_nis(),
-                    label: r.label,
-                    metrics: r.metrics,
-                }
+            .map(|r| RowSample {
+                nis: r.run.accepted_nis(),
+                label: r.label,
+                metrics: r.metrics,
             })
             .collect::<Vec<_>>())
     });
@@ -197,7 +187,7 @@ pub fn reduce_row(samples: &[&RowSample]) -> Result<CampaignRow, CampaignError> 
             .sum::<f64>();
         (ms / samples.len().max(1) as f64).sqrt()
     };
-    let nees: Vec<&[f64]> = samples.iter().map(|s| s.nees.as_slice()).collect();
+    let nees: Vec<&[f64]> = samples.iter().map(|s| s.metrics.nees.as_slice()).collect();
     let anees = Anees::new(&nees, NE, DEFAULT_CONFIDENCE).map_err(wrap)?;
     let nis: Vec<&[f64]> = samples.iter().map(|s| s.nis.as_slice()).collect();
     let anis = match PooledAnis::new(&nis, NZ, DEFAULT_CONFIDENCE) {
@@ -226,7 +216,8 @@ pub fn reduce_row(samples: &[&RowSample]) -> Result<CampaignRow, CampaignError> 
         anees_inside: anees.fraction_inside,
         nees_non_finite: anees.non_finite,
         block_anees: std::array::from_fn(|b| {
-            samples.iter().map(|s| s.block_nees[b]).sum::<f64>() / samples.len().max(1) as f64
+            samples.iter().map(|s| s.metrics.block_nees[b]).sum::<f64>()
+                / samples.len().max(1) as f64
         }),
         anis: anis.as_ref().map(|a| a.mean),
         anis_bounds: anis.as_ref().map(|a| a.bounds),

@@ -27,8 +27,6 @@ pub struct StateError {
     pub gyro_bias: Vector3<f64>,
     /// Accelerometer-bias error (m/s²).
     pub accel_bias: Vector3<f64>,
-    /// NEES `(x ⊟ x̂)ᵀ P⁻¹ (x ⊟ x̂)` over the 15 tangent states (`None` if P is singular).
-    pub nees: Option<f64>,
 }
 
 /// The errors of estimate `e` against true state `truth`.
@@ -36,7 +34,6 @@ pub fn state_error(e: &Estimate, truth: &SVector<f64, NX>) -> StateError {
     let x = &e.x;
     let block = |v: &SVector<f64, NX>, at: usize| Vector3::new(v[at], v[at + 1], v[at + 2]);
     let dq = quat_mul(&quat_conj(&quaternion(truth)), &quaternion(x));
-    let tangent: SVector<f64, NE> = InsSpace::default().minus(truth, x);
     StateError {
         t: e.t,
         velocity: block(x, VEL) - block(truth, VEL),
@@ -44,7 +41,6 @@ pub fn state_error(e: &Estimate, truth: &SVector<f64, NX>) -> StateError {
         attitude_deg: quat_log(&dq).map(f64::to_degrees),
         gyro_bias: block(x, GYRO_BIAS) - block(truth, GYRO_BIAS),
         accel_bias: block(x, ACCEL_BIAS) - block(truth, ACCEL_BIAS),
-        nees: nees(&tangent, &e.p),
     }
 }
 
@@ -123,6 +119,13 @@ pub struct RunMetrics {
     pub bias_convergence_s: [Option<f64>; 6],
     /// Time-averaged NEES (15 dof).
     pub mean_nees: f64,
+    /// NEES (15 dof) at every estimate, NaN where P was singular: [`nees_series`] (what a
+    /// campaign's ANEES averages over runs; not serialised).
+    #[serde(skip)]
+    pub nees: Vec<f64>,
+    /// Time-averaged NEES of each 3-state block (velocity, position, attitude, gyro bias,
+    /// accelerometer bias; 3 dof each): [`nees_series`].
+    pub block_nees: [f64; 5],
     /// Fraction of steps whose NEES lies inside the two-sided 95 % χ²(15) interval.
     pub nees_in_bounds: f64,
     /// Mean NIS over accepted GPS updates (3 dof), if any.
@@ -169,7 +172,9 @@ pub fn run_metrics(
         }
     });
     let (lo, hi) = (chi2_quantile(0.025, NE), chi2_quantile(0.975, NE));
-    let nees: Vec<f64> = errors.iter().filter_map(|e| e.nees).collect();
+    // Computed once here: the campaign reuses the series.
+    let (series, block_nees) = nees_series(run, truth);
+    let nees: Vec<f64> = series.iter().copied().filter(|v| !v.is_nan()).collect();
     let accepted = run.accepted_nis();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     RunMetrics {
@@ -182,6 +187,8 @@ pub fn run_metrics(
         mean_nees: mean(&nees),
         nees_in_bounds: nees.iter().filter(|n| (lo..=hi).contains(*n)).count() as f64
             / nees.len().max(1) as f64,
+        nees: series,
+        block_nees,
         mean_nis: (!accepted.is_empty()).then(|| mean(&accepted)),
         nis_bounds: (!accepted.is_empty()).then(|| chi2_mean_bounds(0.95, 3, accepted.len())),
         rejected: run.rejected(),
