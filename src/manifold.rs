@@ -501,7 +501,8 @@ where
         for (i, &w) in weights.iter().enumerate().take(count) {
             let d = space.minus(&point(i), &mu);
             step += d * w;
-            if k == 0 {
+            // Only the `relative` test reads the spread.
+            if k == 0 && relative > 0.0 {
                 spread += d.component_mul(&d) * w.abs();
             }
             sink(i, &d);

@@ -46,11 +46,7 @@ where
         // derivatives as seeding δ (or u) through ⊞, the Euler map and ⊟, at the cost of
         // the ambient passes through `f` and two small chart Jacobians.
         let center = propagator.linearization_map(x, u, t, dt);
-        let mut identity_plus_a = a;
-        for i in 0..N {
-            identity_plus_a[(i, i)] += 1.0;
-        }
-        let moved = chart.times_ambient_of_tangent(x, &identity_plus_a);
+        let moved = chart.times_ambient_of_tangent(x, &plus_identity(a));
         let phi = chart.tangent_of_ambient_times(&center, &moved);
         (phi, chart.tangent_of_ambient_times(&center, &g))
     } else {
@@ -75,13 +71,6 @@ fn series_transition<const K: usize>(
     transition: Transition,
     mut a: SMatrix<f64, K, K>,
 ) -> SMatrix<f64, K, K> {
-    let plus_identity = |mut m: SMatrix<f64, K, K>| {
-        // In place: `m + I` would build the identity and a third matrix.
-        for i in 0..K {
-            m[(i, i)] += 1.0;
-        }
-        m
-    };
     match transition {
         Transition::FirstOrder | Transition::ExactStep => plus_identity(a),
         Transition::SecondOrder => {
@@ -91,6 +80,14 @@ fn series_transition<const K: usize>(
         }
         Transition::Exponential => expm(&a),
     }
+}
+
+/// `M + I`, in place (`m + I` would build the identity and a third matrix).
+fn plus_identity<const K: usize>(mut m: SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+    for i in 0..K {
+        m[(i, i)] += 1.0;
+    }
+    m
 }
 
 /// `A = FΔT` and `G = (∂f/∂u)ΔT` in the ambient chart from the propagator's

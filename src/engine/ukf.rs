@@ -402,9 +402,8 @@ where
     /// The weighted manifold mean of `self.points` by [`StateSpace::mean_and_deviations`]
     /// from the first point (the centre, when the set has one; the cubature set has none
     /// and starts from its first point; the quaternion block starts its rotation from the
-    /// chordal mean), and fills `self.deviations` with `χᵢ ⊟ μ`.
-    /// The mean is settled to 1e-8 of the points' spread in each tangent coordinate
-    /// ([`StateSpace::mean_and_deviations`]).
+    /// chordal mean), and fills `self.deviations` with `χᵢ ⊟ μ`. The mean is settled to
+    /// 1e-8 of the points' spread in each tangent coordinate.
     fn mean_of_points(&mut self) -> SVector<f64, N> {
         const RELATIVE: f64 = 1e-8;
         let w = self
