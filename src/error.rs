@@ -64,6 +64,7 @@ pub(crate) fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {
 /// `NonFinite` first if an entry is): finite values can still be unusable.
 ///
 /// One pass in the common case: a finite sum of squares means every entry is finite.
+#[inline(always)]
 pub(crate) fn check_bounded(what: &'static str, values: &[f64]) -> Result<()> {
     // Four partial sums let the compiler vectorise (a float sum is not reassociated).
     let mut partial = [0.0f64; 4];

@@ -160,6 +160,7 @@ pub(crate) fn symmetrize<const K: usize>(a: &SMatrix<f64, K, K>) -> SMatrix<f64,
 /// [`symmetrize`] in place, over the pairs below the diagonal: the same bits as
 /// `(A + Aᵀ)/2` (each pair's sum is the same either way; a diagonal entry is itself),
 /// without the transposed temporary and its sum.
+#[inline(always)]
 pub(crate) fn symmetrize_in_place<const K: usize>(a: &mut SMatrix<f64, K, K>) {
     for j in 0..K {
         for i in j + 1..K {

@@ -20,14 +20,15 @@ pub struct NalgebraFixed;
 impl Backend for NalgebraFixed {
     const NAME: &'static str = "nalgebra-fixed";
 
-    #[inline]
+    #[inline(always)]
     fn propagate<const K: usize>(
         &mut self,
         phi: &SMatrix<f64, K, K>,
         p: &SMatrix<f64, K, K>,
         q: &SMatrix<f64, K, K>,
     ) -> SMatrix<f64, K, K> {
-        let mut out = sparse_sandwich(phi, p);
+        let mut out = SMatrix::<f64, K, K>::zeros();
+        sparse_sandwich_into(phi, p, &mut out);
         out += q;
         symmetrize_in_place(&mut out);
         out
@@ -152,13 +153,28 @@ impl Backend for NalgebraFixed {
 /// order, unless `P` holds infinities or NaNs (a skipped `0·∞` does not poison the result;
 /// the engines reject such covariances anyway). The result is symmetric to round-off;
 /// callers symmetrise. The passes run SIMD-dispatched (AVX2 where the CPU has it; the same bits either way).
+#[inline(always)]
 pub fn sparse_sandwich<const R: usize, const C: usize>(
     a: &SMatrix<f64, R, C>,
     p: &SMatrix<f64, C, C>,
 ) -> SMatrix<f64, R, R> {
+    let mut out = SMatrix::<f64, R, R>::zeros();
+    sparse_sandwich_into(a, p, &mut out);
+    out
+}
+
+/// [`sparse_sandwich`] written into `out` (every entry): a result returned from the
+/// dispatched pass by value would be copied out of it.
+#[inline(always)]
+fn sparse_sandwich_into<const R: usize, const C: usize>(
+    a: &SMatrix<f64, R, C>,
+    p: &SMatrix<f64, C, C>,
+    out: &mut SMatrix<f64, R, R>,
+) {
     // Small factors: nalgebra's unrolled dense product beats finding the zeros.
     if C > 64 || R * C < 64 {
-        return a * p * a.transpose();
+        *out = a * p * a.transpose();
+        return;
     }
     vectorized(
         R * C.max(R),
@@ -166,7 +182,8 @@ pub fn sparse_sandwich<const R: usize, const C: usize>(
         || {
             let rows = nonzero_bits(a);
             if 2 * rows.iter().map(|b| b.count_ones() as usize).sum::<usize>() > R * C {
-                return a * p * a.transpose();
+                *out = a * p * a.transpose();
+                return;
             }
             let mut mt = SMatrix::<f64, R, C>::zeros();
             for (i, bits) in rows.iter().enumerate() {
@@ -175,12 +192,10 @@ pub fn sparse_sandwich<const R: usize, const C: usize>(
                     mt[(i, r)] = v;
                 }
             }
-            let mut out = SMatrix::<f64, R, R>::zeros();
             for (i, bits) in rows.iter().enumerate() {
                 let acc: [f64; R] = row_combination(a, i, *bits, mt.as_slice());
                 out.as_mut_slice()[i * R..][..R].copy_from_slice(&acc);
             }
-            out
         },
     )
 }
@@ -306,10 +321,12 @@ fn row_combination<const R: usize, const C: usize, const L: usize>(
     b: &[f64],
 ) -> [f64; L] {
     let mut acc = [0.0; L];
+    let a = a.as_slice();
     while bits != 0 {
         let k = bits.trailing_zeros() as usize;
         bits &= bits - 1;
-        let aik = a[(i, k)];
+        // One bounds check on the flat slice (nalgebra's `(i, k)` index checks both).
+        let aik = a[i + k * R];
         for (y, x) in acc.iter_mut().zip(&b[k * L..][..L]) {
             *y += aik * x;
         }

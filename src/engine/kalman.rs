@@ -204,6 +204,48 @@ where
         &self.noise
     }
 
+    /// [`Filter::predict`]'s work, run inside one SIMD dispatch.
+    #[inline(always)]
+    fn predict_step(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
+        if !(dt.is_finite() && dt >= 0.0) {
+            return Err(FilterError::InvalidStep { dt });
+        }
+        check_finite("input u", u.as_slice())?;
+        if dt == 0.0 {
+            return Ok(());
+        }
+        let mut x = vectorized(
+            N * N,
+            #[inline(always)]
+            || self.propagator.propagate(&self.x, u, self.t, dt),
+        );
+        let (mut phi, mut g) = (SMatrix::<f64, K, K>::zeros(), SMatrix::<f64, K, U>::zeros());
+        let (propagator, chart) = (&self.propagator, &self.chart);
+        step_jacobians(propagator, chart, &self.x, u, self.t, dt, &mut phi, &mut g);
+        let q = process_noise(&self.noise, &self.space, &self.chart, &self.x, &g, dt);
+        let p = self.backend.propagate(&phi, &self.p, &q);
+        check_bounded("predicted state", x.as_slice())?;
+        check_bounded("predicted covariance", p.as_slice())?;
+        if self.config.normalization == Normalization::Always {
+            self.space.normalize(&mut x);
+        }
+        if let Some(history) = &mut self.history {
+            history.push(PredictRecord {
+                t0: self.t,
+                x_filtered: self.x,
+                p_filtered: self.p,
+                cross: self.p * phi.transpose(),
+                t1: self.t + dt,
+                x_predicted: x,
+                p_predicted: p,
+            });
+        }
+        self.x = x;
+        self.p = p;
+        self.t += dt;
+        Ok(())
+    }
+
     fn gate_threshold(&mut self, m: usize) -> Option<f64> {
         let prob = self.config.gate_probability?;
         if m >= self.gate_cache.len() {
@@ -229,41 +271,11 @@ where
     }
 
     fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
-        if !(dt.is_finite() && dt >= 0.0) {
-            return Err(FilterError::InvalidStep { dt });
-        }
-        check_finite("input u", u.as_slice())?;
-        if dt == 0.0 {
-            return Ok(());
-        }
-        let mut x = vectorized(
-            N * N,
+        vectorized(
+            K * K,
             #[inline(always)]
-            || self.propagator.propagate(&self.x, u, self.t, dt),
-        );
-        let (phi, g) = step_jacobians(&self.propagator, &self.chart, &self.x, u, self.t, dt);
-        let q = process_noise(&self.noise, &self.space, &self.chart, &self.x, &g, dt);
-        let p = self.backend.propagate(&phi, &self.p, &q);
-        check_bounded("predicted state", x.as_slice())?;
-        check_bounded("predicted covariance", p.as_slice())?;
-        if self.config.normalization == Normalization::Always {
-            self.space.normalize(&mut x);
-        }
-        if let Some(history) = &mut self.history {
-            history.push(PredictRecord {
-                t0: self.t,
-                x_filtered: self.x,
-                p_filtered: self.p,
-                cross: self.p * phi.transpose(),
-                t1: self.t + dt,
-                x_predicted: x,
-                p_predicted: p,
-            });
-        }
-        self.x = x;
-        self.p = p;
-        self.t += dt;
-        Ok(())
+            || self.predict_step(u, dt),
+        )
     }
 
     fn update<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>

@@ -10,11 +10,14 @@ use crate::manifold::{chart_jacobian, StateSpace};
 use crate::model::{Propagator, Transition};
 use crate::scalar::lift;
 
-/// Φ (`K×K`) and `G = ∂x⁺/∂u` (`K×U`) of one step, in chart `C` around `x`.
+/// Φ (`K×K`) and `G = ∂x⁺/∂u` (`K×U`) of one step, in chart `C` around `x`, written into
+/// `phi` and `g` (kilobyte matrices: returned by value they were copied at every level).
 ///
 /// Φ is the Jacobian of `δ ↦ map(x ⊞ δ) ⊟ map(x)` at `δ = 0`, where `map` is the
 /// propagator's linearisation map; for the series transitions `map` is the Euler step, so
 /// `Φ₁ = I + FΔT` and the higher-order series are formed from `A = Φ₁ − I = FΔT`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn step_jacobians<P, C, const N: usize, const K: usize, const U: usize>(
     propagator: &P,
     chart: &C,
@@ -22,84 +25,91 @@ pub(crate) fn step_jacobians<P, C, const N: usize, const K: usize, const U: usiz
     u: &SVector<f64, U>,
     t: f64,
     dt: f64,
-) -> (SMatrix<f64, K, K>, SMatrix<f64, K, U>)
-where
+    phi: &mut SMatrix<f64, K, K>,
+    g: &mut SMatrix<f64, K, U>,
+) where
     P: Propagator<N, U>,
     C: StateSpace<N, K>,
 {
-    if C::EUCLIDEAN && K == N {
-        if let Some((a, g)) = euler_jacobians(propagator, x, u, t, dt) {
-            return (series_transition(propagator.transition(), a), g);
-        }
+    if C::EUCLIDEAN && K == N && euler_jacobians(propagator, x, u, t, dt, phi, g) {
+        series_transition(propagator.transition(), phi);
+        return;
     }
-    let (phi, g) = if C::EUCLIDEAN && K == N {
+    let mut a = SMatrix::<f64, N, N>::zeros();
+    let mut g_ambient = SMatrix::<f64, N, U>::zeros();
+    if C::EUCLIDEAN && K == N {
         // Fast path, same bits: `x ⊞ δ` seeds `x` directly, and `⊟ center` subtracts a
         // constant (its derivative parts are zero), so Φ is the map's derivative parts.
         let seeded = SVector::<Dual<K>, N>::from_fn(|i, _| Dual::variable(x[i], i));
         let moved = propagator.linearization_map(&seeded, &lift(u), t, dt);
-        let phi = SMatrix::<f64, K, K>::from_fn(|r, c| moved[r].eps[c]);
-        (phi, input_jacobian_in_chart(propagator, chart, x, u, t, dt))
-    } else if let Some((a, g)) = euler_jacobians::<P, N, N, U>(propagator, x, u, t, dt) {
+        *phi = SMatrix::<f64, K, K>::from_fn(|r, c| moved[r].eps[c]);
+        *g = input_jacobian_in_chart(propagator, chart, x, u, t, dt);
+    } else if euler_jacobians(propagator, x, u, t, dt, &mut a, &mut g_ambient) {
         // A manifold chart (the error-state EKF): the chain rule through the ambient
         // Jacobians of `f` alone, Φ₁ = T (I + A) E and G = T G_ambient, with
         // E = ∂(x ⊞ δ)/∂δ at x and T = ∂(y ⊟ x⁺)/∂y at the Euler point x⁺. The same
         // derivatives as seeding δ (or u) through ⊞, the Euler map and ⊟, at the cost of
         // the ambient passes through `f` and two small chart Jacobians.
         let center = propagator.linearization_map(x, u, t, dt);
-        let moved = chart.times_ambient_of_tangent(x, &plus_identity(a));
-        let phi = chart.tangent_of_ambient_times(&center, &moved);
-        (phi, chart.tangent_of_ambient_times(&center, &g))
+        add_identity(&mut a);
+        let moved = chart.times_ambient_of_tangent(x, &a);
+        *phi = chart.tangent_of_ambient_times(&center, &moved);
+        *g = chart.tangent_of_ambient_times(&center, &g_ambient);
     } else {
         let center = propagator.linearization_map(x, u, t, dt);
-        let phi = jacobian(&SVector::<f64, K>::zeros(), |d| {
+        *phi = jacobian(&SVector::<f64, K>::zeros(), |d| {
             let moved = propagator.linearization_map(&chart.plus(&lift(x), d), &lift(u), t, dt);
             chart.minus(&moved, &lift::<Dual<K>, N>(&center))
         })
         .1;
-        (phi, input_jacobian_in_chart(propagator, chart, x, u, t, dt))
-    };
-    let phi = match propagator.transition() {
-        Transition::FirstOrder | Transition::ExactStep => phi,
-        series => series_transition(series, phi - SMatrix::<f64, K, K>::identity()),
-    };
-    (phi, g)
-}
-
-/// Φ from `A = Φ₁ − I` (`FΔT` for the series transitions; the whole step's Jacobian less
-/// the identity for [`Transition::ExactStep`]).
-fn series_transition<const K: usize>(
-    transition: Transition,
-    mut a: SMatrix<f64, K, K>,
-) -> SMatrix<f64, K, K> {
-    match transition {
-        Transition::FirstOrder | Transition::ExactStep => plus_identity(a),
-        Transition::SecondOrder => {
-            let half_square = a * a * 0.5;
-            a = plus_identity(a);
-            a + half_square
+        *g = input_jacobian_in_chart(propagator, chart, x, u, t, dt);
+    }
+    match propagator.transition() {
+        Transition::FirstOrder | Transition::ExactStep => {}
+        series => {
+            *phi -= SMatrix::<f64, K, K>::identity();
+            series_transition(series, phi);
         }
-        Transition::Exponential => expm(&a),
     }
 }
 
-/// `M + I`, in place (`m + I` would build the identity and a third matrix).
-fn plus_identity<const K: usize>(mut m: SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+/// Φ from `A = Φ₁ − I`, in place (`FΔT` for the series transitions; the whole step's
+/// Jacobian less the identity for [`Transition::ExactStep`]).
+#[inline(always)]
+fn series_transition<const K: usize>(transition: Transition, a: &mut SMatrix<f64, K, K>) {
+    match transition {
+        Transition::FirstOrder | Transition::ExactStep => add_identity(a),
+        Transition::SecondOrder => {
+            let half_square = *a * *a * 0.5;
+            add_identity(a);
+            *a += half_square;
+        }
+        Transition::Exponential => *a = expm(a),
+    }
+}
+
+/// `M += I` (`m + I` would build the identity and a third matrix).
+#[inline(always)]
+fn add_identity<const K: usize>(m: &mut SMatrix<f64, K, K>) {
     for i in 0..K {
         m[(i, i)] += 1.0;
     }
-    m
 }
 
-/// `A = FΔT` and `G = (∂f/∂u)ΔT` in the ambient chart from the propagator's
-/// [`Propagator::linearization_rate`], when it has one: two autodiff passes through `f`
-/// alone (the Euler map's `x +` and `·ΔT` would otherwise ride along in every lane).
+/// `A = FΔT` and `G = (∂f/∂u)ΔT` in the ambient chart, into `a` and `g`, from the
+/// propagator's [`Propagator::linearization_rate`]; `false` (and `a`, `g` not to be read)
+/// when it has none. Two autodiff passes through `f` alone (the Euler map's `x +` and
+/// `·ΔT` would otherwise ride along in every lane).
+#[inline(always)]
 fn euler_jacobians<P, const N: usize, const K: usize, const U: usize>(
     propagator: &P,
     x: &SVector<f64, N>,
     u: &SVector<f64, U>,
     t: f64,
     dt: f64,
-) -> Option<(SMatrix<f64, K, K>, SMatrix<f64, K, U>)>
+    a: &mut SMatrix<f64, K, K>,
+    g: &mut SMatrix<f64, K, U>,
+) -> bool
 where
     P: Propagator<N, U>,
 {
@@ -110,13 +120,24 @@ where
         #[inline(always)]
         || propagator.linearization_rate(&seeded, &lift(u), t),
     ) else {
-        return None;
+        return false;
     };
-    let a = SMatrix::<f64, K, K>::from_fn(|r, c| rate[r].eps[c] * dt);
-    Some((a, euler_input_jacobian(propagator, x, u, t, dt)?))
+    for (c, col) in a.column_iter_mut().enumerate() {
+        for (v, r) in col.into_iter().zip(rate.iter()) {
+            *v = r.eps[c] * dt;
+        }
+    }
+    match euler_input_jacobian(propagator, x, u, t, dt) {
+        Some(input) => {
+            *g = input;
+            true
+        }
+        None => false,
+    }
 }
 
 /// `G = (∂f/∂u)ΔT` (ambient, `K = N` rows) from [`Propagator::linearization_rate`].
+#[inline(always)]
 fn euler_input_jacobian<P, const N: usize, const K: usize, const U: usize>(
     propagator: &P,
     x: &SVector<f64, N>,
@@ -168,6 +189,7 @@ where
 }
 
 /// The process noise of one step in chart `C` (size `K`), given `G` of the step.
+#[inline(always)]
 pub(crate) fn process_noise<Sp, C, const N: usize, const K: usize, const D: usize, const U: usize>(
     noise: &ProcessNoise<U, D>,
     space: &Sp,
@@ -272,8 +294,8 @@ mod tests {
                 transition,
                 ..Continuous::new(Spinner)
             };
-            let (phi, g): (SMatrix<f64, 5, 5>, SMatrix<f64, 5, 2>) =
-                step_jacobians(&propagator, &chart, &x, &u, t, dt);
+            let (mut phi, mut g) = (SMatrix::<f64, 5, 5>::zeros(), SMatrix::<f64, 5, 2>::zeros());
+            step_jacobians(&propagator, &chart, &x, &u, t, dt, &mut phi, &mut g);
             let center = propagator.linearization_map(&x, &u, t, dt);
             let phi1 = jacobian(&SVector::<f64, 5>::zeros(), |d| {
                 let moved =
@@ -281,7 +303,8 @@ mod tests {
                 chart.minus(&moved, &lift::<Dual<5>, 6>(&center))
             })
             .1;
-            let want_phi = series_transition(transition, phi1 - SMatrix::<f64, 5, 5>::identity());
+            let mut want_phi = phi1 - SMatrix::<f64, 5, 5>::identity();
+            series_transition(transition, &mut want_phi);
             let want_g = jacobian(&u, |ud| {
                 let moved = propagator.linearization_map(&lift(&x), ud, t, dt);
                 chart.minus(&moved, &lift::<Dual<2>, 6>(&center))
