@@ -49,7 +49,11 @@ fn kernels<B: Backend, const K: usize>(c: &mut Criterion, group: &str, backend: 
     let (_, gain) = b.gain(&s, &ph, &nu).unwrap();
     let mut g = c.benchmark_group(format!("{group}/predict"));
     g.bench_function(BenchmarkId::new(B::NAME, K), |bch| {
-        bch.iter(|| b.propagate(black_box(&phi), black_box(&p), black_box(&q)))
+        let mut out = SMatrix::<f64, K, K>::zeros();
+        bch.iter(|| {
+            b.propagate(black_box(&phi), black_box(&p), black_box(&q), &mut out);
+            black_box(&out);
+        })
     });
     g.finish();
     let mut g = c.benchmark_group(format!("{group}/joseph"));
@@ -247,11 +251,19 @@ fn ins_predict_pieces(c: &mut Criterion, ins: &Ins16) {
     let q = sparse_sandwich(&gm, &w);
     g.bench_function("propagate_fixed", |b| {
         let mut be = NalgebraFixed;
-        b.iter(|| be.propagate(black_box(&phi), black_box(&p), black_box(&q)))
+        let mut out = SMatrix::<f64, NX, NX>::zeros();
+        b.iter(|| {
+            be.propagate(black_box(&phi), black_box(&p), black_box(&q), &mut out);
+            black_box(&out);
+        })
     });
     g.bench_function("propagate_faer", |b| {
         let mut be = Faer::default();
-        b.iter(|| be.propagate(black_box(&phi), black_box(&p), black_box(&q)))
+        let mut out = SMatrix::<f64, NX, NX>::zeros();
+        b.iter(|| {
+            be.propagate(black_box(&phi), black_box(&p), black_box(&q), &mut out);
+            black_box(&out);
+        })
     });
     g.finish();
 }

@@ -32,7 +32,8 @@ fn round<B: Backend, const M: usize, const L: usize>(b: &mut B, seed: u64) -> Ve
     let c: Vec<SVector<f64, L>> = (0..n).map(|_| random(&mut rng)).collect();
     let w: Vec<f64> = (0..n).map(|i| if i == 0 { -0.3 } else { 0.04 }).collect();
 
-    let pp = b.propagate(&phi, &p, &q);
+    let mut pp = SMatrix::<f64, K, K>::zeros();
+    b.propagate(&phi, &p, &q, &mut pp);
     let (ph, s) = b.innovation(&h, &pp, &r);
     let (nis, gain) = b.gain(&s, &ph, &nu).expect("S is positive definite");
     let joseph = b.joseph(&gain, &h, &pp, &r);

@@ -100,7 +100,7 @@ impl ProcessModel<NX, NU> for Ins {
 
         // q̇ = ½ q ⊗ [0, ω_nb], ω_nb = ω_ib − C_n2b (ω_ie + ω_en)  (eqs. 12–13)
         let w_nb = w_ib - rotate_transposed(&c_bn, &(w_ie + w_en));
-        let q_dot = quat_mul_pure(&quaternion(x), &w_nb).map(|c| c * 0.5);
+        let q_dot = quat_mul_pure(&quaternion(x), &w_nb);
 
         let mut dx = SVector::<S, NX>::zeros();
         dx[VEL] = v_dot[0];
@@ -110,7 +110,8 @@ impl ProcessModel<NX, NU> for Ins {
         dx[POS + 1] = lon_dot;
         dx[POS + 2] = h_dot;
         for k in 0..4 {
-            dx[QUAT + k] = q_dot[k];
+            // Halved here, not by `map` (which stays out of line in the autodiff pass).
+            dx[QUAT + k] = q_dot[k] * 0.5;
         }
         // Biases are random constants (eqs. 15–16): their rows stay zero.
         dx

@@ -2,7 +2,7 @@
 
 use nalgebra::{Cholesky, DMatrix, Dyn, SMatrix, SVector};
 
-use super::{check_outer_lengths, symmetrize, Backend, Pool};
+use super::{check_outer_lengths, symmetrize, symmetrize_in_place, Backend, Pool};
 
 /// nalgebra's dynamic algebra on backend-owned `DMatrix` workspaces: the engine's
 /// matrices are copied in, multiplied with `gemm` (which dispatches to matrixmultiply's
@@ -59,19 +59,20 @@ impl Backend for NalgebraDynamic {
         phi: &SMatrix<f64, K, K>,
         p: &SMatrix<f64, K, K>,
         q: &SMatrix<f64, K, K>,
-    ) -> SMatrix<f64, K, K> {
+        out: &mut SMatrix<f64, K, K>,
+    ) {
         let a = self.load(phi);
         let at = self.load_transposed(phi);
         let b = self.load(p);
         let mut t = self.take(K, K);
-        let mut out = self.load(q);
+        let mut sum = self.load(q);
         t.gemm(1.0, &a, &b, 0.0);
-        out.gemm(1.0, &t, &at, 1.0);
-        let res = symmetrize(&store::<K, K>(&out));
-        for m in [a, at, b, t, out] {
+        sum.gemm(1.0, &t, &at, 1.0);
+        out.copy_from_slice(sum.as_slice());
+        symmetrize_in_place(out);
+        for m in [a, at, b, t, sum] {
             self.put(m);
         }
-        res
     }
 
     fn innovation<const K: usize, const M: usize>(

@@ -6,7 +6,7 @@ use faer::linalg::matmul::matmul as faer_matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use nalgebra::{SMatrix, SVector};
 
-use super::{check_outer_lengths, symmetrize, Backend, Pool};
+use super::{check_outer_lengths, symmetrize, symmetrize_in_place, Backend, Pool};
 
 /// faer's dense kernels with `Par::Seq` (faer's default parallelism costs a fork/join of
 /// tens of µs per call, more than a whole kernel at filter sizes).
@@ -138,7 +138,8 @@ impl Backend for Faer {
         phi: &SMatrix<f64, K, K>,
         p: &SMatrix<f64, K, K>,
         q: &SMatrix<f64, K, K>,
-    ) -> SMatrix<f64, K, K> {
+        out: &mut SMatrix<f64, K, K>,
+    ) {
         let mut t = self.take(K, K);
         matmul(
             t.as_mut(),
@@ -148,9 +149,9 @@ impl Backend for Faer {
             1.0,
             Par::Seq,
         );
-        let mut out = *q;
+        out.copy_from(q);
         matmul(
-            view_mut(&mut out),
+            view_mut(out),
             Accum::Add,
             t.as_ref(),
             view(phi).transpose(),
@@ -158,7 +159,7 @@ impl Backend for Faer {
             Par::Seq,
         );
         self.put(t);
-        symmetrize(&out)
+        symmetrize_in_place(out);
     }
 
     fn innovation<const K: usize, const M: usize>(

@@ -58,6 +58,7 @@ mod nalgebra_fixed;
 pub use dense::NalgebraDynamic;
 #[cfg(feature = "faer")]
 pub use faer::Faer;
+pub(crate) use nalgebra_fixed::sparse_sandwich_into;
 pub use nalgebra_fixed::{
     cholesky_lower, sparse_left_product, sparse_right_product, sparse_sandwich, NalgebraFixed,
 };
@@ -74,13 +75,16 @@ pub trait Backend: Clone + std::fmt::Debug + Default + Send + Sync + 'static {
     /// A short name for tables and messages.
     const NAME: &'static str;
 
-    /// `Φ P Φᵀ + Q`, symmetrised as `(A + Aᵀ)/2`.
+    /// `Φ P Φᵀ + Q`, symmetrised as `(A + Aᵀ)/2`, written into `out` (every entry): the
+    /// hot kernel of every predict, so its kilobyte result is not returned by value (it
+    /// would be copied out at each level).
     fn propagate<const K: usize>(
         &mut self,
         phi: &SMatrix<f64, K, K>,
         p: &SMatrix<f64, K, K>,
         q: &SMatrix<f64, K, K>,
-    ) -> SMatrix<f64, K, K>;
+        out: &mut SMatrix<f64, K, K>,
+    );
 
     /// `(P Hᵀ, S)` with `S = H P Hᵀ + R` symmetrised.
     fn innovation<const K: usize, const M: usize>(

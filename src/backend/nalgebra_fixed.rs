@@ -26,12 +26,11 @@ impl Backend for NalgebraFixed {
         phi: &SMatrix<f64, K, K>,
         p: &SMatrix<f64, K, K>,
         q: &SMatrix<f64, K, K>,
-    ) -> SMatrix<f64, K, K> {
-        let mut out = SMatrix::<f64, K, K>::zeros();
-        sparse_sandwich_into(phi, p, &mut out);
-        out += q;
-        symmetrize_in_place(&mut out);
-        out
+        out: &mut SMatrix<f64, K, K>,
+    ) {
+        sparse_sandwich_into(phi, p, out);
+        *out += q;
+        symmetrize_in_place(out);
     }
 
     #[inline]
@@ -166,7 +165,7 @@ pub fn sparse_sandwich<const R: usize, const C: usize>(
 /// [`sparse_sandwich`] written into `out` (every entry): a result returned from the
 /// dispatched pass by value would be copied out of it.
 #[inline(always)]
-fn sparse_sandwich_into<const R: usize, const C: usize>(
+pub(crate) fn sparse_sandwich_into<const R: usize, const C: usize>(
     a: &SMatrix<f64, R, C>,
     p: &SMatrix<f64, C, C>,
     out: &mut SMatrix<f64, R, R>,

@@ -222,8 +222,10 @@ where
         let (mut phi, mut g) = (SMatrix::<f64, K, K>::zeros(), SMatrix::<f64, K, U>::zeros());
         let (propagator, chart) = (&self.propagator, &self.chart);
         step_jacobians(propagator, chart, &self.x, u, self.t, dt, &mut phi, &mut g);
-        let q = process_noise(&self.noise, &self.space, &self.chart, &self.x, &g, dt);
-        let p = self.backend.propagate(&phi, &self.p, &q);
+        let mut q = SMatrix::<f64, K, K>::zeros();
+        process_noise(&self.noise, &self.space, chart, &self.x, &g, dt, &mut q);
+        let mut p = SMatrix::<f64, K, K>::zeros();
+        self.backend.propagate(&phi, &self.p, &q, &mut p);
         check_bounded("predicted state", x.as_slice())?;
         check_bounded("predicted covariance", p.as_slice())?;
         if self.config.normalization == Normalization::Always {

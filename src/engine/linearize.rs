@@ -3,7 +3,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use crate::autodiff::{jacobian, seed};
-use crate::backend::sparse_sandwich;
+use crate::backend::{sparse_sandwich, sparse_sandwich_into};
 use crate::dual::Dual;
 use crate::engine::{InputNoiseScaling, ProcessNoise};
 use crate::manifold::{chart_jacobian, StateSpace};
@@ -188,8 +188,10 @@ where
     .1
 }
 
-/// The process noise of one step in chart `C` (size `K`), given `G` of the step.
+/// The process noise of one step in chart `C` (size `K`), given `G` of the step, written
+/// into `q` (every entry).
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn process_noise<Sp, C, const N: usize, const K: usize, const D: usize, const U: usize>(
     noise: &ProcessNoise<U, D>,
     space: &Sp,
@@ -197,28 +199,27 @@ pub(crate) fn process_noise<Sp, C, const N: usize, const K: usize, const D: usiz
     x: &SVector<f64, N>,
     g: &SMatrix<f64, K, U>,
     dt: f64,
-) -> SMatrix<f64, K, K>
-where
+    q: &mut SMatrix<f64, K, K>,
+) where
     Sp: StateSpace<N, D>,
     C: StateSpace<N, K>,
 {
-    let mut q = match &noise.input {
-        Some(w) => sparse_sandwich(g, w),
-        None => SMatrix::<f64, K, K>::zeros(),
-    };
+    match &noise.input {
+        Some(w) => sparse_sandwich_into(g, w, q),
+        None => q.fill(0.0),
+    }
     if noise.input.is_some() && noise.scaling == InputNoiseScaling::Dt {
-        q /= dt;
+        *q /= dt;
     }
     if noise.additive_density.is_some() || noise.per_step.is_some() {
         let l: SMatrix<f64, K, D> = chart_jacobian(space, chart, x);
         if let Some(qc) = &noise.additive_density {
-            q += sparse_sandwich(&l, qc) * dt;
+            *q += sparse_sandwich(&l, qc) * dt;
         }
         if let Some(qd) = &noise.per_step {
-            q += sparse_sandwich(&l, qd);
+            *q += sparse_sandwich(&l, qd);
         }
     }
-    q
 }
 
 /// Matrix exponential by scaling and squaring of a Taylor series.

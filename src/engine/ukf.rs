@@ -475,7 +475,9 @@ where
         };
         let g: SMatrix<f64, D, U> =
             input_jacobian_in_chart(&self.propagator, &self.space, &x0, u, self.t, dt);
-        p += process_noise(&self.noise, &self.space, &self.space, &x0, &g, dt);
+        let mut q = SMatrix::<f64, D, D>::zeros();
+        process_noise(&self.noise, &self.space, &self.space, &x0, &g, dt, &mut q);
+        p += q;
         p = symmetrize(&p);
         check_bounded("predicted state", x.as_slice())?;
         check_bounded("predicted covariance", p.as_slice())?;
