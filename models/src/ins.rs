@@ -52,7 +52,20 @@ impl Ins {
     pub fn dcm<S: Scalar>(x: &SVector<S, NX>) -> Matrix3<S> {
         let q = quaternion(x);
         let inv_norm2 = S::one() / q.dot(&q);
-        fusekit::manifold::quat_to_dcm(&q).map(|c| c * inv_norm2)
+        let c = fusekit::manifold::quat_to_dcm(&q);
+        // Written out: nalgebra's `map` (and `from_fn`) stay out of line in the autodiff pass.
+        let s = inv_norm2;
+        Matrix3::new(
+            c[(0, 0)] * s,
+            c[(0, 1)] * s,
+            c[(0, 2)] * s,
+            c[(1, 0)] * s,
+            c[(1, 1)] * s,
+            c[(1, 2)] * s,
+            c[(2, 0)] * s,
+            c[(2, 1)] * s,
+            c[(2, 2)] * s,
+        )
     }
 }
 
