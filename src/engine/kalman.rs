@@ -248,39 +248,9 @@ where
         Ok(())
     }
 
-    fn gate_threshold(&mut self, m: usize) -> Option<f64> {
-        let prob = self.config.gate_probability?;
-        if m >= self.gate_cache.len() {
-            return Some(chi2_quantile(prob, m));
-        }
-        if self.gate_cache[m] == 0.0 {
-            self.gate_cache[m] = chi2_quantile(prob, m);
-        }
-        Some(self.gate_cache[m])
-    }
-}
-
-impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize, B> Filter<N, D, U>
-    for Kalman<P, Sp, C, N, K, D, U, B>
-where
-    P: Propagator<N, U>,
-    Sp: StateSpace<N, D>,
-    C: StateSpace<N, K>,
-    B: Backend,
-{
-    fn time(&self) -> f64 {
-        self.t
-    }
-
-    fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
-        vectorized(
-            K * K,
-            #[inline(always)]
-            || self.predict_step(u, dt),
-        )
-    }
-
-    fn update<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>
+    /// [`Filter::update`]'s work, run inside one SIMD dispatch.
+    #[inline(always)]
+    fn update_step<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>
     where
         H: MeasurementModel<N, M>,
     {
@@ -337,6 +307,49 @@ where
         self.x = x;
         self.p = p;
         Ok(record)
+    }
+
+    fn gate_threshold(&mut self, m: usize) -> Option<f64> {
+        let prob = self.config.gate_probability?;
+        if m >= self.gate_cache.len() {
+            return Some(chi2_quantile(prob, m));
+        }
+        if self.gate_cache[m] == 0.0 {
+            self.gate_cache[m] = chi2_quantile(prob, m);
+        }
+        Some(self.gate_cache[m])
+    }
+}
+
+impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize, B> Filter<N, D, U>
+    for Kalman<P, Sp, C, N, K, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    C: StateSpace<N, K>,
+    B: Backend,
+{
+    fn time(&self) -> f64 {
+        self.t
+    }
+
+    fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
+        vectorized(
+            K * K,
+            #[inline(always)]
+            || self.predict_step(u, dt),
+        )
+    }
+
+    fn update<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>
+    where
+        H: MeasurementModel<N, M>,
+    {
+        vectorized(
+            K * K,
+            #[inline(always)]
+            || self.update_step(model, z),
+        )
     }
 
     fn estimate(&self) -> SVector<f64, N> {
