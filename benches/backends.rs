@@ -129,7 +129,10 @@ impl Ins16 {
     }
 }
 
-/// Times one predict and one update of `filter` (a fresh clone each iteration).
+/// Times one predict and one update of `filter` (a fresh clone each iteration, made just
+/// before it: `PerIteration`, so the step runs on a filter in cache, as in a filter loop;
+/// batches of clones made ahead, `SmallInput`, are megabytes and timed cold filters).
+/// Criterion's per-iteration timer adds its own few tens of nanoseconds.
 fn step<F: Filter<NX, NE, 6> + Clone>(
     c: &mut Criterion,
     engine: &str,
@@ -144,14 +147,14 @@ fn step<F: Filter<NX, NE, 6> + Clone>(
         b.iter_batched_ref(
             || filter.clone(),
             |f| f.predict(black_box(u), 0.01).unwrap(),
-            BatchSize::SmallInput,
+            BatchSize::PerIteration,
         )
     });
     g.bench_function(BenchmarkId::new("update", backend), |b| {
         b.iter_batched_ref(
             || filter.clone(),
             |f| f.update(gps, black_box(z)).unwrap(),
-            BatchSize::SmallInput,
+            BatchSize::PerIteration,
         )
     });
     g.finish();
