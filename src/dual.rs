@@ -7,8 +7,9 @@
 //! Why our own type rather than `num_dual::DualSVec64`: the lanes are a plain `[f64; N]`
 //! (no `Option`, no heap), which the compiler vectorises. Measured with
 //! `cargo bench --bench autodiff` on a 16-state model with N = 16 lanes (medians, 2-core
-//! Xeon): f64 133 ns, `Dual<16>` 3.22 µs, `num_dual::DualSVec64<16>` 6.83 µs — ours is
-//! 2.1× faster (3.9× in a run under heavier load). `num_dual` stays implemented behind
+//! Xeon, two runs of 2026-12-16 on a noisy machine): f64 29–33 ns, `Dual<16>` 466–515 ns,
+//! `num_dual::DualSVec64<16>` 2.29–4.40 µs — ours is 4.9–8.5× faster (2.1× on
+//! 2026-12-13, before the engines' passes were tuned). `num_dual` stays implemented behind
 //! [`Scalar`] and cross-checks this type in the tests.
 
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};

@@ -250,7 +250,11 @@ where
 
     /// [`Filter::update`]'s work, run inside one SIMD dispatch.
     #[inline(always)]
-    fn update_step<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>
+    fn update_step<H, const M: usize>(
+        &mut self,
+        model: &H,
+        z: &SVector<f64, M>,
+    ) -> Result<Innovation<M>>
     where
         H: MeasurementModel<N, M>,
     {
