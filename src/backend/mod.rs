@@ -226,8 +226,10 @@ impl<M> std::fmt::Debug for Pool<M> {
 /// Runs `f` compiled for the widest vector instructions of this CPU (pulp's run-time
 /// dispatch, detected once: AVX2 where the CPU has it, else the x86-64 baseline's SSE2).
 /// `f`'s loops over fixed-length columns then run 4 lanes wide instead of 2. The
-/// arithmetic is the same operations in the same order on every path (no fused
-/// multiply-add), so the results are the same bits on every CPU.
+/// arithmetic is the same operations in the same order on every path, and no product and
+/// sum is fused implicitly; the sparse kernels' fused multiply-adds are explicit
+/// `f64::mul_add`, one rounding on every path (the FMA instruction under AVX2, libm's
+/// `fma` on the baseline). So the results are the same bits on every CPU.
 ///
 /// `entries` is the size of the work's largest matrix: below 64 (8×8) the dispatch (a
 /// call into a function compiled apart, the result moved back) costs more than wider

@@ -178,25 +178,33 @@ pub(crate) fn sparse_sandwich_into<const R: usize, const C: usize>(
     vectorized(
         R * C.max(R),
         #[inline(always)]
-        || {
-            let rows = nonzero_bits(a);
-            if 2 * rows.iter().map(|b| b.count_ones() as usize).sum::<usize>() > R * C {
-                *out = a * p * a.transpose();
-                return;
-            }
-            let mut mt = SMatrix::<f64, R, C>::zeros();
-            for (i, bits) in rows.iter().enumerate() {
-                let acc: [f64; C] = row_combination(a, i, *bits, p.as_slice());
-                for (r, v) in acc.into_iter().enumerate() {
-                    mt[(i, r)] = v;
-                }
-            }
-            for (i, bits) in rows.iter().enumerate() {
-                let acc: [f64; R] = row_combination(a, i, *bits, mt.as_slice());
-                out.as_mut_slice()[i * R..][..R].copy_from_slice(&acc);
-            }
-        },
+        || sandwich_passes(a, p, out),
     )
+}
+
+/// [`sparse_sandwich_into`]'s work past the size test, for the dispatched pass.
+#[inline(always)]
+fn sandwich_passes<const R: usize, const C: usize>(
+    a: &SMatrix<f64, R, C>,
+    p: &SMatrix<f64, C, C>,
+    out: &mut SMatrix<f64, R, R>,
+) {
+    let rows = nonzero_bits(a);
+    if 2 * rows.iter().map(|b| b.count_ones() as usize).sum::<usize>() > R * C {
+        *out = a * p * a.transpose();
+        return;
+    }
+    let mut mt = SMatrix::<f64, R, C>::zeros();
+    for (i, bits) in rows.iter().enumerate() {
+        let acc: [f64; C] = row_combination(a, i, *bits, p.as_slice());
+        for (r, v) in acc.into_iter().enumerate() {
+            mt[(i, r)] = v;
+        }
+    }
+    for (i, bits) in rows.iter().enumerate() {
+        let acc: [f64; R] = row_combination(a, i, *bits, mt.as_slice());
+        out.as_mut_slice()[i * R..][..R].copy_from_slice(&acc);
+    }
 }
 
 /// The lower Cholesky factor `L` (`P = L Lᵀ`) of a symmetric `P` (its lower triangle is
@@ -311,7 +319,9 @@ fn nonzero_bits<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>) -> [u64;
 }
 
 /// `Σₖ A[i,k] B[:,k]` over the columns `k` set in `bits`, for `B` column-major with
-/// columns of length `L`, accumulated in registers.
+/// columns of length `L`, accumulated in registers by fused multiply-adds: `mul_add`
+/// rounds once on every path (the FMA instruction where the dispatch picked AVX2, libm's
+/// correctly rounded `fma` on the baseline), so the bits are the same on every CPU.
 #[inline(always)]
 fn row_combination<const R: usize, const C: usize, const L: usize>(
     a: &SMatrix<f64, R, C>,
@@ -327,7 +337,7 @@ fn row_combination<const R: usize, const C: usize, const L: usize>(
         // One bounds check on the flat slice (nalgebra's `(i, k)` index checks both).
         let aik = a[i + k * R];
         for (y, x) in acc.iter_mut().zip(&b[k * L..][..L]) {
-            *y += aik * x;
+            *y = aik.mul_add(*x, *y);
         }
     }
     acc
@@ -388,6 +398,35 @@ mod tests {
         let got = sparse_sandwich(&a, &p);
         let err = (got - want).amax() / want.amax();
         assert!(err < 1e-14, "{R}×{C}: relative error {err:e}");
+    }
+
+    /// The sandwich's passes give the same bits on pulp's scalar path (`mul_add` by libm)
+    /// as on the widest this CPU has (FMA instructions under AVX2).
+    #[test]
+    fn sandwich_passes_are_the_same_bits_on_every_path() {
+        let b = SMatrix::<f64, 16, 16>::from_fn(|r, c| ((r * 5 + c * 3) % 11) as f64 / 11.0 - 0.4);
+        let p = b * b.transpose() + SMatrix::identity();
+        let a = SMatrix::<f64, 16, 16>::from_fn(|r, c| {
+            if r == c || (r * 3 + c) % 7 == 0 {
+                ((r * 7 + c * 13) % 17) as f64 / 17.0 - 0.45
+            } else {
+                0.0
+            }
+        });
+        let run = |arch: pulp::Arch| {
+            let mut out = SMatrix::<f64, 16, 16>::zeros();
+            arch.dispatch(
+                #[inline(always)]
+                || sandwich_passes(&a, &p, &mut out),
+            );
+            out
+        };
+        let (scalar, wide) = (run(pulp::Arch::Scalar), run(pulp::Arch::new()));
+        assert!((scalar - a * p * a.transpose()).amax() < 1e-13);
+        assert!(scalar
+            .iter()
+            .zip(wide.iter())
+            .all(|(x, y)| x.to_bits() == y.to_bits()));
     }
 
     /// Sparse factors (the bit-set passes, up to bit 63 of a 64-column factor), a factor
