@@ -7,14 +7,17 @@
 //! the scale `√(PᵢᵢPⱼⱼ)` of its row and column for the Kalman engines. The UKF rebuilds
 //! `P` from sigma points of `chol(P)` at every step, so round-off in its large
 //! (position) entries reaches its smallest (≈1e-12 against ≈10) entries: there `P` is
-//! compared norm-wise. And the UKF misses 1e-9 on the state: on this INS its update
-//! `P − K S Kᵀ` cancels to variances ≈1e-12 from entries ≈25, so it amplifies round-off by
-//! itself — a 4-ulp change of `P₀` on the fixed backend alone moves the state by 1.6e-5
-//! relative within 0.8 s ([`ukf_amplifies_round_off_by_itself`]). Across backends the UKF
-//! is asserted to 1e-2 relative (measured worst 5e-4).
+//! compared norm-wise. And the UKF misses 1e-9 on the state. Its update in the standard
+//! form `P − K S Kᵀ` amplified round-off by itself: the first GPS fix takes the latitude
+//! variance from 4e-4 to 6e-13 rad² as a difference of numbers ≈ 4e-4, and a 4-ulp change
+//! of `P₀` moved the state by 1.6e-5 relative within 0.8 s (the EKF's standard form does
+//! the same). The default Joseph form with the statistically linearised H cuts that to
+//! 1.4e-8 ([`ukf_joseph_form_does_not_amplify_round_off`]; the rest is the sigma-point
+//! mean, settled to 1e-8 of its spread), and the backends then agree to ≈ 2e-6 over the
+//! 20 s (5.3e-4 in the standard form). Across backends the UKF is asserted to 1e-4.
 
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
-use fusekit::engine::Ukf;
+use fusekit::engine::{CovarianceUpdate, KalmanConfig, Ukf, UkfConfig};
 use fusekit::manifold::chart_jacobian;
 use fusekit::{Continuous, Euclidean, Filter};
 use fusekit_models::ins::{Ins, InsSpace, NE, NX};
@@ -25,10 +28,9 @@ use nalgebra::SMatrix;
 const TOL: f64 = 1e-9;
 
 /// The UKF's tolerance (see the file's doc): it misses 1e-9. Measured worst over the
-/// 20 s: state 3.5e-7 (dynamic) and 5.3e-4 (faer) relative, covariance 5.3e-9 norm-wise
-/// (the figures move with any change of round-off: the UKF is that sensitive, so the
-/// bound leaves a margin for CPUs whose kernels round differently).
-const UKF_TOL: f64 = 1e-2;
+/// 20 s: state 1.7e-6 (dynamic) and 2.2e-6 (faer) relative, covariance 5.9e-11 norm-wise
+/// (the bound leaves a margin for CPUs whose kernels round differently).
+const UKF_TOL: f64 = 1e-4;
 
 fn scenario() -> Scenario {
     Scenario {
@@ -229,12 +231,12 @@ fn backend_scratch_is_not_serialised() {
     assert_eq!(f.covariance(), g.covariance());
 }
 
-/// Why the UKF cannot meet 1e-9 across backends: on the fixed backend alone, `P₀` scaled by
-/// `1 + 4ε` changes the state after 0.8 s of flight by far more than 1e-9 relative.
-/// A characterisation, not a requirement: if the UKF's conditioning improves and this
-/// fails, tighten the UKF's cross-backend tolerance instead.
+/// Why the UKF updates in Joseph form: on the fixed backend alone, `P₀` scaled by
+/// `1 + 4ε` changes the state after 0.8 s of flight by more than 1e-7 relative with the
+/// standard form `P − K S Kᵀ` (measured 1.6e-5), and by over 100× less with the Joseph
+/// form (measured 1.4e-8).
 #[test]
-fn ukf_amplifies_round_off_by_itself() {
+fn ukf_joseph_form_does_not_amplify_round_off() {
     let scenario = scenario();
     let case = case(&scenario);
     let x0 = scenario.initial_estimate(&case.truth[0]);
@@ -242,7 +244,14 @@ fn ukf_amplifies_round_off_by_itself() {
     let p0 = j * scenario.p0_ambient() * j.transpose();
     let gps = scenario.gps_model();
     let t_end = case.log.imu[80].t;
-    let run = |p0: SMatrix<f64, NE, NE>| {
+    let run = |p0: SMatrix<f64, NE, NE>, update: CovarianceUpdate| {
+        let config = UkfConfig {
+            kalman: KalmanConfig {
+                update,
+                ..KalmanConfig::default()
+            },
+            ..UkfConfig::default()
+        };
         let mut f = Ukf::new(
             Continuous::new(Ins),
             InsSpace::default(),
@@ -251,14 +260,26 @@ fn ukf_amplifies_round_off_by_itself() {
             scenario.process_noise(),
             case.log.imu[0].t,
         )
+        .unwrap()
+        .with_config(config)
         .unwrap();
         let run = run_filter(&mut f, &case.log.imu, Some(&case.log.gps), &gps, t_end).unwrap();
         run.estimates.last().unwrap().x
     };
-    let (a, b) = (run(p0), run(p0 * (1.0 + 4.0 * f64::EPSILON)));
-    let rel = (0..NX)
-        .map(|i| (a[i] - b[i]).abs() / a[i].abs().max(1e-6))
-        .fold(0.0, f64::max);
-    println!("UKF, P0 × (1 + 4ε): relative state change {rel:.2e}");
-    assert!(rel > 1e-9, "{rel}");
+    let change = |update| {
+        let (a, b) = (
+            run(p0, update),
+            run(p0 * (1.0 + 4.0 * f64::EPSILON), update),
+        );
+        (0..NX)
+            .map(|i| (a[i] - b[i]).abs() / a[i].abs().max(1e-6))
+            .fold(0.0, f64::max)
+    };
+    let (standard, joseph) = (
+        change(CovarianceUpdate::Standard),
+        change(CovarianceUpdate::Joseph),
+    );
+    println!("UKF, P0 × (1 + 4ε): relative state change {standard:.2e} (standard), {joseph:.2e} (Joseph)");
+    assert!(standard > 1e-7, "{standard}");
+    assert!(joseph < standard / 100.0, "{joseph} vs {standard}");
 }

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::linearize::{input_jacobian_in_chart, process_noise};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
-use super::{Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
+use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
 use crate::autodiff::jacobian;
 use crate::backend::{symmetrize, vectorized, Backend, NalgebraFixed};
 use crate::dual::Dual;
@@ -138,7 +138,10 @@ pub struct UkfConfig {
     pub sigma_points: SigmaPoints,
     /// Cholesky repair policy.
     pub repair: CholeskyRepair,
-    /// Gate and normalisation (the covariance-update form does not apply).
+    /// Gate, normalisation and the covariance-update form: [`CovarianceUpdate::Joseph`]
+    /// (the default) updates in Joseph form with the statistically linearised `H` (the
+    /// same covariance in exact arithmetic, without the cancellation), and
+    /// [`CovarianceUpdate::Standard`] as `P̄ − K S Kᵀ`.
     pub kalman: KalmanConfig,
 }
 
@@ -177,14 +180,18 @@ pub struct Ukf<P, Sp, const N: usize, const D: usize, const U: usize, B = Nalgeb
     backend: B,
 }
 
-/// Per-measurement-size scratch of the UKF update: `(ẑᵢ, ẑᵢ ⊟ z̄)` buffers for each `M`
+/// Per-measurement-size scratch of the UKF update: `(ẑᵢ, ẑᵢ ⊟ z̄, eᵢ)` buffers for each `M`
 /// seen, kept so that the update allocates nothing after the first one of each size.
 /// Cloning gives an empty scratch.
 #[derive(Default)]
 struct MeasurementScratch(Vec<Box<dyn std::any::Any + Send + Sync>>);
 
 /// The buffers for one measurement size.
-type MeasurementBuffers<const M: usize> = (Vec<SVector<f64, M>>, Vec<SVector<f64, M>>);
+type MeasurementBuffers<const M: usize> = (
+    Vec<SVector<f64, M>>,
+    Vec<SVector<f64, M>>,
+    Vec<SVector<f64, M>>,
+);
 
 impl MeasurementScratch {
     /// The buffers for size `M`, each of length `n`.
@@ -194,7 +201,7 @@ impl MeasurementScratch {
             .iter()
             .position(|b| b.is::<MeasurementBuffers<M>>())
             .unwrap_or_else(|| {
-                let fresh: MeasurementBuffers<M> = (Vec::new(), Vec::new());
+                let fresh: MeasurementBuffers<M> = (Vec::new(), Vec::new(), Vec::new());
                 self.0.push(Box::new(fresh));
                 self.0.len() - 1
             });
@@ -203,6 +210,7 @@ impl MeasurementScratch {
             .expect("found by type");
         bufs.0.resize(n, SVector::zeros());
         bufs.1.resize(n, SVector::zeros());
+        bufs.2.resize(n, SVector::zeros());
         bufs
     }
 }
@@ -364,8 +372,13 @@ where
         Ok((l, true))
     }
 
-    /// Fills `self.points` with sigma points of `(x, P)`; returns whether P was repaired.
-    fn draw(&mut self, x: &SVector<f64, N>, p: &SMatrix<f64, D, D>) -> Result<bool> {
+    /// Fills `self.points` with sigma points of `(x, P)`; returns the lower Cholesky factor
+    /// they were drawn from and whether P was repaired.
+    fn draw(
+        &mut self,
+        x: &SVector<f64, N>,
+        p: &SMatrix<f64, D, D>,
+    ) -> Result<(SMatrix<f64, D, D>, bool)> {
         if self.weights.is_none() {
             // Scratch is not serialised: rebuild it after a checkpoint is restored.
             self.set_weights()?;
@@ -396,7 +409,7 @@ where
                 }
             },
         );
-        Ok(repaired)
+        Ok((l, repaired))
     }
 
     /// The weighted manifold mean of `self.points` by [`StateSpace::mean_and_deviations`]
@@ -447,7 +460,7 @@ where
             return Ok(());
         }
         let (x0, p0) = (self.x, self.p);
-        let repaired = self.draw(&x0, &p0)?;
+        let (_, repaired) = self.draw(&x0, &p0)?;
         let (propagator, t) = (&self.propagator, self.t);
         let points = &mut self.points;
         vectorized(
@@ -510,7 +523,7 @@ where
         let r = model.noise();
         check_finite("measurement noise R", r.as_slice())?;
         let (x0, p0) = (self.x, self.p);
-        let repaired = self.draw(&x0, &p0)?;
+        let (factor, repaired) = self.draw(&x0, &p0)?;
         let w = self
             .weights
             .as_ref()
@@ -518,7 +531,8 @@ where
         // Predicted measurements, averaged through the residual (angle-safe).
         let z_ref = model.measure(&x0);
         check_finite("predicted measurement", z_ref.as_slice())?;
-        let (zs, zdev) = self.measurements.get::<M>(self.points.len());
+        let gate = self.gate_threshold(M);
+        let (zs, zdev, linear_misfit) = self.measurements.get::<M>(self.points.len());
         let mut zbar_offset = SVector::<f64, M>::zeros();
         for ((pt, wm), zi) in self.points.iter().zip(&w.mean).zip(zs.iter_mut()) {
             *zi = model.measure(pt);
@@ -549,7 +563,7 @@ where
             nis,
             accepted: true,
         };
-        if let Some(threshold) = self.gate_threshold(M) {
+        if let Some(threshold) = gate {
             if nis.is_nan() || nis > threshold {
                 record.accepted = false;
                 return Ok(record);
@@ -557,7 +571,30 @@ where
         }
         let dx = gain * nu;
         let mut x = self.space.plus(&x0, &dx);
-        let mut p = self.backend.downdate(&p0, &gain, &s);
+        let joseph = match self.config.kalman.update {
+            CovarianceUpdate::Joseph => statistical_linearization(&factor, &pxz),
+            CovarianceUpdate::Standard => None,
+        };
+        let mut p = match joseph {
+            Some(h) => {
+                // The effective noise R + Σ wᵢ eᵢ eᵢᵀ with eᵢ = Δzᵢ − H Δxᵢ, what the sigma
+                // points see beyond the linear fit: summed from the small eᵢ, not as the
+                // difference P_zz − H P_xz of two large matrices.
+                for ((e, dz), dx) in linear_misfit
+                    .iter_mut()
+                    .zip(zdev.iter())
+                    .zip(&self.deviations)
+                {
+                    *e = dz - h * dx;
+                }
+                let misfit = self
+                    .backend
+                    .weighted_outer(linear_misfit, linear_misfit, &w.cov);
+                let r_eff = symmetrize(&(r + misfit));
+                self.backend.joseph(&gain, &h, &p0, &r_eff)
+            }
+            None => self.backend.downdate(&p0, &gain, &s),
+        };
         if !Sp::EUCLIDEAN && self.config.kalman.reset_covariance {
             let (_, reset) = jacobian(&SVector::<f64, D>::zeros(), |e| {
                 let moved = self
@@ -586,6 +623,24 @@ where
     fn covariance(&self) -> SMatrix<f64, D, D> {
         self.p
     }
+}
+
+/// The statistically linearised measurement matrix `H = P_xzᵀ P̄⁻¹` from the factor `L`
+/// (`LLᵀ = P̄`) the sigma points were drawn from; `None` when `L` is singular.
+///
+/// With it and the effective noise `R + Σ wᵢ eᵢ eᵢᵀ` (`eᵢ = Δzᵢ − H Δxᵢ`) the Joseph form
+/// `(I − KH) P̄ (I − KH)ᵀ + K R_eff Kᵀ` is exactly the UKF's `P̄ − K S Kᵀ` in exact
+/// arithmetic, for any measurement model (`H P̄ Hᵀ + R_eff = S`, `P̄ Hᵀ = P_xz`). In floating
+/// point it is not: on the INS the first GPS fix takes the latitude variance from 4e-4 to
+/// 6e-13 rad², which `P̄ − K S Kᵀ` forms as a difference of numbers ≈ 4e-4, leaving
+/// relative errors ≈ 1e-7 that the later fixes amplify (a 4-ulp change of P₀ moved the
+/// state by 1e-5 relative; the EKF's standard form does the same, its Joseph form does not).
+fn statistical_linearization<const D: usize, const M: usize>(
+    factor: &SMatrix<f64, D, D>,
+    pxz: &SMatrix<f64, D, M>,
+) -> Option<SMatrix<f64, M, D>> {
+    let y = factor.solve_lower_triangular(pxz)?;
+    Some(factor.tr_solve_lower_triangular(&y)?.transpose())
 }
 
 impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Smoother<N, D>
