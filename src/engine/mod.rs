@@ -92,7 +92,8 @@ pub struct Innovation<const M: usize> {
 #[serde(rename_all = "snake_case")]
 pub enum CovarianceUpdate {
     /// `P = (I − KH) P̄ (I − KH)ᵀ + K R Kᵀ`: keeps P symmetric positive semi-definite even
-    /// with round-off (the paper's eq. 36).
+    /// with round-off (the paper's eq. 36). The UKF uses its statistically linearised `H`
+    /// and an effective `R` that keep it exactly `P̄ − K S Kᵀ` in exact arithmetic.
     #[default]
     Joseph,
     /// `P = P̄ − K H P̄`, then symmetrised `(P + Pᵀ)/2`: cheaper, less robust.
