@@ -214,11 +214,8 @@ where
         if dt == 0.0 {
             return Ok(());
         }
-        let mut x = vectorized(
-            N * N,
-            #[inline(always)]
-            || self.propagator.propagate(&self.x, u, self.t, dt),
-        );
+        // Inside `predict`'s dispatch already: no second one for the RK4 step.
+        let mut x = self.propagator.propagate(&self.x, u, self.t, dt);
         let (mut phi, mut g) = (SMatrix::<f64, K, K>::zeros(), SMatrix::<f64, K, U>::zeros());
         let (propagator, chart) = (&self.propagator, &self.chart);
         step_jacobians(propagator, chart, &self.x, u, self.t, dt, &mut phi, &mut g);
