@@ -437,7 +437,7 @@ where
 /// end when the iteration stopped by [`karcher_mean`]'s tests instead). `relative = 0`
 /// is [`karcher_mean`].
 ///
-/// The UKF uses `relative = 1e-8`: its mean then leaves a Karcher residual below 1e-8 of
+/// The UKF uses `relative = 1e-12`: its mean then leaves a Karcher residual below 1e-12 of
 /// the points' spread so defined (about the start, weights taken by magnitude), and the
 /// pass that only confirms convergence is saved.
 pub fn karcher_mean_within<Sp, const N: usize, const D: usize>(

@@ -3,18 +3,14 @@
 //! dynamic and faer gives the same estimates, covariances and innovations to 1e-9
 //! relative.
 //!
-//! "Relative": each state component against its own size; each covariance entry against
-//! the scale `√(PᵢᵢPⱼⱼ)` of its row and column for the Kalman engines. The UKF rebuilds
-//! `P` from sigma points of `chol(P)` at every step, so round-off in its large
-//! (position) entries reaches its smallest (≈1e-12 against ≈10) entries: there `P` is
-//! compared norm-wise. And the UKF misses 1e-9 on the state. Its update in the standard
-//! form `P − K S Kᵀ` amplified round-off by itself: the first GPS fix takes the latitude
-//! variance from 4e-4 to 6e-13 rad² as a difference of numbers ≈ 4e-4, and a 4-ulp change
-//! of `P₀` moved the state by 1.6e-5 relative within 0.8 s (the EKF's standard form does
-//! the same). The default Joseph form with the statistically linearised H cuts that to
-//! 1.4e-8 ([`ukf_joseph_form_does_not_amplify_round_off`]; the rest is the sigma-point
-//! mean, settled to 1e-8 of its spread), and the backends then agree to ≈ 2e-6 over the
-//! 20 s (5.3e-4 in the standard form). Across backends the UKF is asserted to 1e-4.
+//! "Relative": each state component against its own size at that instant (floored at
+//! 1e-6, so a component crossing zero is held to an absolute 1e-15); each covariance entry
+//! against the scale `√(PᵢᵢPⱼⱼ)` of its row and column.
+//!
+//! The UKF meets it since its update reads `H` as central differences along the factor
+//! (structural zeros stay exact) and its sigma-point mean settles to 1e-12 of the spread:
+//! before, the backends differed by 2.2e-6 (see BENCHMARKS.md). Its worst figure is a
+//! quaternion component crossing zero, 15 ulp of the unit quaternion apart.
 
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
 use fusekit::engine::{CovarianceUpdate, KalmanConfig, Ukf, UkfConfig};
@@ -26,11 +22,6 @@ use fusekit_models::scenario::{run_filter, EngineKind, FilterRun, InsFilter, Rd0
 use nalgebra::SMatrix;
 
 const TOL: f64 = 1e-9;
-
-/// The UKF's tolerance (see the file's doc): it misses 1e-9. Measured worst over the
-/// 20 s: state 1.7e-6 (dynamic) and 2.2e-6 (faer) relative, covariance 5.9e-11 norm-wise
-/// (the bound leaves a margin for CPUs whose kernels round differently).
-const UKF_TOL: f64 = 1e-4;
 
 fn scenario() -> Scenario {
     Scenario {
@@ -46,27 +37,12 @@ fn case(scenario: &Scenario) -> Rd08Case {
 
 /// `|a − b| ≤ TOL·max(|a|, |b|, floor)`; the floor is the scale of the quantity (so that
 /// entries that are round-off-small next to their neighbours compare on that scale).
-fn close(a: f64, b: f64, floor: f64, tol: f64) -> bool {
-    (a - b).abs() <= tol * a.abs().max(b.abs()).max(floor)
-}
-
-/// How covariances are compared (see the file's doc).
-#[derive(Clone, Copy)]
-enum CovarianceScale {
-    /// Each entry on the scale of its row and column.
-    Entrywise,
-    /// The whole matrix on the scale of its largest entry.
-    Normwise,
+fn close(a: f64, b: f64, floor: f64) -> bool {
+    (a - b).abs() <= TOL * a.abs().max(b.abs()).max(floor)
 }
 
 /// Every estimate, covariance and innovation of `run` agrees with `reference`.
-fn assert_same(
-    label: &str,
-    reference: &FilterRun,
-    run: &FilterRun,
-    scale: CovarianceScale,
-    tol: f64,
-) {
+fn assert_same(label: &str, reference: &FilterRun, run: &FilterRun) {
     assert_eq!(reference.estimates.len(), run.estimates.len(), "{label}");
     assert_eq!(
         reference.innovations.len(),
@@ -80,7 +56,7 @@ fn assert_same(
             // Components of order one or smaller (quaternion, biases in SI) on a unit floor
             // would hide nothing: use each component's own size, floored at 1e-6.
             assert!(
-                close(a.x[i], b.x[i], 1e-6, tol),
+                close(a.x[i], b.x[i], 1e-6),
                 "{label}: x[{i}] at t = {}: {} vs {}",
                 a.t,
                 a.x[i],
@@ -88,16 +64,12 @@ fn assert_same(
             );
             worst = worst.max((a.x[i] - b.x[i]).abs() / a.x[i].abs().max(1e-6));
         }
-        let pmax = a.p.amax();
         for i in 0..NE {
             for j in 0..NE {
-                let floor = match scale {
-                    CovarianceScale::Entrywise => (a.p[(i, i)] * a.p[(j, j)]).sqrt(),
-                    CovarianceScale::Normwise => pmax,
-                };
+                let floor = (a.p[(i, i)] * a.p[(j, j)]).sqrt();
                 worst_p = worst_p.max((a.p[(i, j)] - b.p[(i, j)]).abs() / floor.max(1e-300));
                 assert!(
-                    close(a.p[(i, j)], b.p[(i, j)], floor, tol),
+                    close(a.p[(i, j)], b.p[(i, j)], floor),
                     "{label}: P[{i},{j}] at t = {}: {} vs {}",
                     a.t,
                     a.p[(i, j)],
@@ -109,23 +81,21 @@ fn assert_same(
     for (a, b) in reference.innovations.iter().zip(&run.innovations) {
         assert_eq!(a.accepted, b.accepted, "{label}");
         assert!(
-            close(a.nis, b.nis, 1e-12, tol),
+            close(a.nis, b.nis, 1e-12),
             "{label}: NIS {} vs {}",
             a.nis,
             b.nis
         );
         for i in 0..3 {
             let floor = a.covariance[(i, i)].sqrt();
-            assert!(
-                close(a.residual[i], b.residual[i], floor, tol),
-                "{label}: ν"
-            );
+            assert!(close(a.residual[i], b.residual[i], floor), "{label}: ν");
         }
     }
     println!("{label}: worst relative difference: state {worst:.2e}, covariance {worst_p:.2e}");
 }
 
-fn run_kalman<B: Backend>(scenario: &Scenario, case: &Rd08Case, backend: B) -> FilterRun {
+/// The scenario's engine on `backend`, over the whole case.
+fn run_engine<B: Backend>(scenario: &Scenario, case: &Rd08Case, backend: B) -> FilterRun {
     let x0 = scenario.initial_estimate(&case.truth[0]);
     let t0 = case.log.imu[0].t;
     let gps = scenario.gps_model();
@@ -146,36 +116,24 @@ fn run_kalman<B: Backend>(scenario: &Scenario, case: &Rd08Case, backend: B) -> F
     }
 }
 
-fn run_ukf<B: Backend>(scenario: &Scenario, case: &Rd08Case, backend: B) -> FilterRun {
-    let ukf = Scenario {
-        engine: EngineKind::Ukf,
-        ..scenario.clone()
-    };
-    run_kalman(&ukf, case, backend)
-}
-
 fn kalman_agrees(engine: EngineKind) {
     let scenario = Scenario {
         engine,
         ..scenario()
     };
     let case = case(&scenario);
-    let reference = run_kalman(&scenario, &case, NalgebraFixed);
+    let reference = run_engine(&scenario, &case, NalgebraFixed);
     assert!(reference.innovations.len() > 100);
     let label = format!("{engine:?}");
     assert_same(
         &format!("{label} nalgebra-dynamic"),
         &reference,
-        &run_kalman(&scenario, &case, NalgebraDynamic::default()),
-        CovarianceScale::Entrywise,
-        TOL,
+        &run_engine(&scenario, &case, NalgebraDynamic::default()),
     );
     assert_same(
         &format!("{label} faer"),
         &reference,
-        &run_kalman(&scenario, &case, Faer::default()),
-        CovarianceScale::Entrywise,
-        TOL,
+        &run_engine(&scenario, &case, Faer::default()),
     );
 }
 
@@ -191,23 +149,7 @@ fn eskf_gives_the_same_answers_on_every_backend() {
 
 #[test]
 fn ukf_gives_the_same_answers_on_every_backend() {
-    let scenario = scenario();
-    let case = case(&scenario);
-    let reference = run_ukf(&scenario, &case, NalgebraFixed);
-    assert_same(
-        "UKF nalgebra-dynamic",
-        &reference,
-        &run_ukf(&scenario, &case, NalgebraDynamic::default()),
-        CovarianceScale::Normwise,
-        UKF_TOL,
-    );
-    assert_same(
-        "UKF faer",
-        &reference,
-        &run_ukf(&scenario, &case, Faer::default()),
-        CovarianceScale::Normwise,
-        UKF_TOL,
-    );
+    kalman_agrees(EngineKind::Ukf);
 }
 
 /// A filter restored from a checkpoint rebuilds its backend scratch and carries on
@@ -233,8 +175,8 @@ fn backend_scratch_is_not_serialised() {
 
 /// Why the UKF updates in Joseph form: on the fixed backend alone, `P₀` scaled by
 /// `1 + 4ε` changes the state after 0.8 s of flight by more than 1e-7 relative with the
-/// standard form `P − K S Kᵀ` (measured 1.6e-5), and by over 100× less with the Joseph
-/// form (measured 1.4e-8).
+/// standard form `P − K S Kᵀ` (measured 5.5e-6), and by less than the 1e-9 the backends
+/// are held to with the Joseph form (measured 2.3e-12).
 #[test]
 fn ukf_joseph_form_does_not_amplify_round_off() {
     let scenario = scenario();
@@ -281,5 +223,5 @@ fn ukf_joseph_form_does_not_amplify_round_off() {
     );
     println!("UKF, P0 × (1 + 4ε): relative state change {standard:.2e} (standard), {joseph:.2e} (Joseph)");
     assert!(standard > 1e-7, "{standard}");
-    assert!(joseph < standard / 100.0, "{joseph} vs {standard}");
+    assert!(joseph < TOL, "{joseph}");
 }

@@ -416,9 +416,13 @@ where
     /// from the first point (the centre, when the set has one; the cubature set has none
     /// and starts from its first point; the quaternion block starts its rotation from the
     /// chordal mean), and fills `self.deviations` with `χᵢ ⊟ μ`. The mean is settled to
-    /// 1e-8 of the points' spread in each tangent coordinate.
+    /// 1e-12 of the points' spread in each tangent coordinate: where the iteration stops
+    /// is a discrete choice, and a stop one pass earlier or later must not show in the
+    /// estimates (at 1e-8 it did: two backends' round-off chose differently at 0.7 s of
+    /// the RD-08 flight and the state moved by 1e-8 relative; 1e-12 costs ≈ one pass more
+    /// per predict, 7 % of the UKF's instructions).
     fn mean_of_points(&mut self) -> SVector<f64, N> {
-        const RELATIVE: f64 = 1e-8;
+        const RELATIVE: f64 = 1e-12;
         let w = self
             .weights
             .as_ref()
@@ -541,12 +545,10 @@ where
         for (dz, zi) in zdev.iter_mut().zip(zs.iter()) {
             *dz = model.residual(zi, &z_ref) - zbar_offset;
         }
-        // State deviations χᵢ ⊟ x̄ (into the predict's deviation buffer, unused here).
-        for (dx, pt) in self.deviations.iter_mut().zip(&self.points) {
-            *dx = self.space.minus(pt, &x0);
-        }
+        // The state deviations χᵢ ⊟ x̄ are the tangent offsets the points were drawn at,
+        // exactly: taken as drawn, not recomputed through ⊟ (which would round them anew).
         let s = symmetrize(&(r + self.backend.weighted_outer(zdev, zdev, &w.cov)));
-        let pxz: SMatrix<f64, D, M> = self.backend.weighted_outer(&self.deviations, zdev, &w.cov);
+        let pxz: SMatrix<f64, D, M> = self.backend.weighted_outer(&self.offsets, zdev, &w.cov);
         // ν = z ⊟ ẑ with ẑ = z_ref + offset.
         let nu = model.residual(z, &z_ref) - zbar_offset;
         check_finite("innovation", nu.as_slice())?;
@@ -572,7 +574,9 @@ where
         let dx = gain * nu;
         let mut x = self.space.plus(&x0, &dx);
         let joseph = match self.config.kalman.update {
-            CovarianceUpdate::Joseph => statistical_linearization(&factor, &pxz),
+            CovarianceUpdate::Joseph => {
+                statistical_linearization(&factor, w.scale.sqrt(), usize::from(w.has_center), zdev)
+            }
             CovarianceUpdate::Standard => None,
         };
         let mut p = match joseph {
@@ -580,11 +584,7 @@ where
                 // The effective noise R + Σ wᵢ eᵢ eᵢᵀ with eᵢ = Δzᵢ − H Δxᵢ, what the sigma
                 // points see beyond the linear fit: summed from the small eᵢ, not as the
                 // difference P_zz − H P_xz of two large matrices.
-                for ((e, dz), dx) in linear_misfit
-                    .iter_mut()
-                    .zip(zdev.iter())
-                    .zip(&self.deviations)
-                {
+                for ((e, dz), dx) in linear_misfit.iter_mut().zip(zdev.iter()).zip(&self.offsets) {
                     *e = dz - h * dx;
                 }
                 let misfit = self
@@ -625,8 +625,17 @@ where
     }
 }
 
-/// The statistically linearised measurement matrix `H = P_xzᵀ P̄⁻¹` from the factor `L`
-/// (`LLᵀ = P̄`) the sigma points were drawn from; `None` when `L` is singular.
+/// The statistically linearised measurement matrix `H = P_xzᵀ P̄⁻¹` of a sigma-point set
+/// drawn at `x ⊞ (±s Lᵢ)` (`LLᵀ = P̄`, the pairs from index `first`), from the
+/// measurement deviations `zdev`: with the pairs' weights `1/(2s²)` it is exactly
+/// `H = Δ L⁻¹ / (2s)`, `Δᵢ = Δz₊ᵢ − Δz₋ᵢ` — central differences along the factor's
+/// columns. `None` when `L` is singular.
+///
+/// One triangular solve, and a structural zero stays zero: where the measurement does not
+/// depend on a state (GPS on attitude or biases), `Δᵢ = 0` exactly for the factor's later
+/// columns and so is `H` there. (`P_xzᵀ P̄⁻¹` by two solves spread the round-off of `P_xz`
+/// into every column: on the INS it moved the position–attitude correlations at the first
+/// GPS fix by 3.5e-12 between backends.)
 ///
 /// With it and the effective noise `R + Σ wᵢ eᵢ eᵢᵀ` (`eᵢ = Δzᵢ − H Δxᵢ`) the Joseph form
 /// `(I − KH) P̄ (I − KH)ᵀ + K R_eff Kᵀ` is exactly the UKF's `P̄ − K S Kᵀ` in exact
@@ -637,10 +646,14 @@ where
 /// state by 1e-5 relative; the EKF's standard form does the same, its Joseph form does not).
 fn statistical_linearization<const D: usize, const M: usize>(
     factor: &SMatrix<f64, D, D>,
-    pxz: &SMatrix<f64, D, M>,
+    s: f64,
+    first: usize,
+    zdev: &[SVector<f64, M>],
 ) -> Option<SMatrix<f64, M, D>> {
-    let y = factor.solve_lower_triangular(pxz)?;
-    Some(factor.tr_solve_lower_triangular(&y)?.transpose())
+    let half = 0.5 / s;
+    let delta_t =
+        SMatrix::<f64, D, M>::from_fn(|i, r| (zdev[first + i][r] - zdev[first + D + i][r]) * half);
+    Some(factor.tr_solve_lower_triangular(&delta_t)?.transpose())
 }
 
 impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Smoother<N, D>
