@@ -123,3 +123,21 @@ fn weighted_outer_refuses_slices_of_unequal_length() {
     let a = vec![SVector::<f64, 2>::zeros(); 3];
     NalgebraDynamic::default().weighted_outer(&a, &a[..2], &[1.0; 3]);
 }
+
+/// The UKF factors its (symmetric) covariance without symmetrising it first: every
+/// backend's factor must read the lower triangle only.
+#[test]
+fn cholesky_reads_the_lower_triangle_only() {
+    fn check<B: Backend>(mut b: B) {
+        let p: SMatrix<f64, K, K> = spd(&mut ChaCha8Rng::seed_from_u64(7));
+        let garbled = SMatrix::<f64, K, K>::from_fn(|r, c| if r < c { 1e3 } else { p[(r, c)] });
+        let (l, m) = (
+            b.cholesky_lower(&p).unwrap(),
+            b.cholesky_lower(&garbled).unwrap(),
+        );
+        assert_eq!(l, m, "{}", B::NAME);
+    }
+    check(NalgebraFixed);
+    check(NalgebraDynamic::default());
+    check(Faer::default());
+}

@@ -137,7 +137,7 @@ pub trait Backend: Clone + std::fmt::Debug + Default + Send + Sync + 'static {
     ) -> SMatrix<f64, K, K>;
 
     /// The lower Cholesky factor `L` (`LLᵀ = P`) of a symmetric `P` (the sigma-point square
-    /// root), or `None` when `P` is not positive definite.
+    /// root), or `None` when `P` is not positive definite. Reads `P`'s lower triangle only.
     fn cholesky_lower<const K: usize>(
         &mut self,
         p: &SMatrix<f64, K, K>,

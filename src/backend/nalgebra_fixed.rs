@@ -114,29 +114,38 @@ impl Backend for NalgebraFixed {
         b: &[SVector<f64, L>],
         w: &[f64],
     ) -> SMatrix<f64, K, L> {
-        // Column by column, accumulated in registers over the points: one pass over the
-        // K×L entries in all (nalgebra's `ger` per point made one per point, and
-        // `out += a bᵀ · w` two temporaries and three passes).
         check_outer_lengths(a.len(), b.len(), w.len());
+        // Dispatched by the work (a sum over the points), not the output's size: the
+        // fused multiply-adds must not run as libm calls below the dispatch threshold.
         vectorized(
-            K * L,
+            a.len() * K * L,
             #[inline(always)]
-            || {
-                let mut out = SMatrix::<f64, K, L>::zeros();
-                for l in 0..L {
-                    let mut acc = [0.0; K];
-                    for ((ai, bi), wi) in a.iter().zip(b).zip(w) {
-                        let c = wi * bi[l];
-                        for (y, x) in acc.iter_mut().zip(ai.as_slice()) {
-                            *y += c * x;
-                        }
-                    }
-                    out.as_mut_slice()[l * K..][..K].copy_from_slice(&acc);
-                }
-                out
-            },
+            || outer_sum(a, b, w),
         )
     }
+}
+
+/// `Σ wᵢ aᵢ bᵢᵀ` column by column, accumulated in registers over the points by fused
+/// multiply-adds: one pass over the `K×L` entries in all (nalgebra's `ger` per point made
+/// one per point, and `out += a bᵀ · w` two temporaries and three passes).
+#[inline(always)]
+fn outer_sum<const K: usize, const L: usize>(
+    a: &[SVector<f64, K>],
+    b: &[SVector<f64, L>],
+    w: &[f64],
+) -> SMatrix<f64, K, L> {
+    let mut out = SMatrix::<f64, K, L>::zeros();
+    for l in 0..L {
+        let mut acc = [0.0; K];
+        for ((ai, bi), wi) in a.iter().zip(b).zip(w) {
+            let c = wi * bi[l];
+            for (y, x) in acc.iter_mut().zip(ai.as_slice()) {
+                *y = c.mul_add(*x, *y);
+            }
+        }
+        out.as_mut_slice()[l * K..][..K].copy_from_slice(&acc);
+    }
+    out
 }
 
 /// `A P Aᵀ` (`R×R`) for a symmetric `P` (`C×C`), skipping the exact zeros of `A`. (For
@@ -215,36 +224,43 @@ fn sandwich_passes<const R: usize, const C: usize>(
 /// columns accumulated in registers (SIMD-dispatched; the rows above `j` are computed and
 /// dropped, which costs less than loops of varying length at these sizes), then scaled
 /// by its pivot's square root. nalgebra's generic Cholesky took ≈ 8 000 instructions for
-/// the UKF's 15×15 factor.
+/// the UKF's 15×15 factor. The updates are not fused: so the factor is the same bits as
+/// nalgebra's (fused multiply-adds would save 10 % of it, but the UKF carries a changed
+/// last bit of its factor into its estimates: measured 8.4e-10 of the flight's scale
+/// against the other backends, instead of 2.8e-13).
 pub fn cholesky_lower<const K: usize>(p: &SMatrix<f64, K, K>) -> Option<SMatrix<f64, K, K>> {
     vectorized(
         K * K,
         #[inline(always)]
-        || {
-            let mut l = SMatrix::<f64, K, K>::zeros();
-            for j in 0..K {
-                let mut col = [0.0; K];
-                col.copy_from_slice(&p.as_slice()[j * K..][..K]);
-                for k in 0..j {
-                    let ljk = l[(j, k)];
-                    for (c, x) in col.iter_mut().zip(&l.as_slice()[k * K..][..K]) {
-                        *c -= ljk * x;
-                    }
-                }
-                let pivot = col[j];
-                if !(pivot > 0.0 && pivot < f64::INFINITY) {
-                    return None;
-                }
-                let d = pivot.sqrt();
-                let out = &mut l.as_mut_slice()[j * K..][..K];
-                out[j] = d;
-                for (o, c) in out.iter_mut().zip(col).skip(j + 1) {
-                    *o = c / d;
-                }
-            }
-            Some(l)
-        },
+        || cholesky_columns(p),
     )
+}
+
+/// [`cholesky_lower`]'s work.
+#[inline(always)]
+fn cholesky_columns<const K: usize>(p: &SMatrix<f64, K, K>) -> Option<SMatrix<f64, K, K>> {
+    let mut l = SMatrix::<f64, K, K>::zeros();
+    for j in 0..K {
+        let mut col = [0.0; K];
+        col.copy_from_slice(&p.as_slice()[j * K..][..K]);
+        for k in 0..j {
+            let ljk = l[(j, k)];
+            for (c, x) in col.iter_mut().zip(&l.as_slice()[k * K..][..K]) {
+                *c -= ljk * x;
+            }
+        }
+        let pivot = col[j];
+        if !(pivot > 0.0 && pivot < f64::INFINITY) {
+            return None;
+        }
+        let d = pivot.sqrt();
+        let out = &mut l.as_mut_slice()[j * K..][..K];
+        out[j] = d;
+        for (o, c) in out.iter_mut().zip(col).skip(j + 1) {
+            *o = c / d;
+        }
+    }
+    Some(l)
 }
 
 /// `A B` (`R×L`) skipping the exact zeros of `A` (`R×C`, at most 64 columns; wider goes
@@ -400,10 +416,11 @@ mod tests {
         assert!(err < 1e-14, "{R}×{C}: relative error {err:e}");
     }
 
-    /// The sandwich's passes give the same bits on pulp's scalar path (`mul_add` by libm)
-    /// as on the widest this CPU has (FMA instructions under AVX2).
+    /// The sandwich's passes, the weighted outer sum and the Cholesky factor give the same
+    /// bits on pulp's scalar path (`mul_add` by libm) as on the widest this CPU has (FMA
+    /// instructions under AVX2).
     #[test]
-    fn sandwich_passes_are_the_same_bits_on_every_path() {
+    fn kernels_are_the_same_bits_on_every_path() {
         let b = SMatrix::<f64, 16, 16>::from_fn(|r, c| ((r * 5 + c * 3) % 11) as f64 / 11.0 - 0.4);
         let p = b * b.transpose() + SMatrix::identity();
         let a = SMatrix::<f64, 16, 16>::from_fn(|r, c| {
@@ -413,20 +430,43 @@ mod tests {
                 0.0
             }
         });
+        let points: Vec<SVector<f64, 16>> = (0..33)
+            .map(|i| b.column(i % 16) * (i as f64 - 16.0))
+            .collect();
+        let weights: Vec<f64> = (0..33).map(|i| 1.0 / (i as f64 + 2.0)).collect();
         let run = |arch: pulp::Arch| {
             let mut out = SMatrix::<f64, 16, 16>::zeros();
             arch.dispatch(
                 #[inline(always)]
                 || sandwich_passes(&a, &p, &mut out),
             );
-            out
+            let outer = arch.dispatch(
+                #[inline(always)]
+                || outer_sum(&points, &points, &weights),
+            );
+            let factor = arch.dispatch(
+                #[inline(always)]
+                || cholesky_columns(&p),
+            );
+            (out, outer, factor.expect("positive definite"))
         };
         let (scalar, wide) = (run(pulp::Arch::Scalar), run(pulp::Arch::new()));
-        assert!((scalar - a * p * a.transpose()).amax() < 1e-13);
-        assert!(scalar
+        let outer: SMatrix<f64, 16, 16> = points
             .iter()
-            .zip(wide.iter())
-            .all(|(x, y)| x.to_bits() == y.to_bits()));
+            .zip(&weights)
+            .map(|(x, w)| x * x.transpose() * *w)
+            .sum();
+        assert!((scalar.0 - a * p * a.transpose()).amax() < 1e-13);
+        assert!((scalar.1 - outer).amax() < 1e-12 * outer.amax());
+        assert!((scalar.2 * scalar.2.transpose() - p).amax() < 1e-13);
+        let same = |x: &SMatrix<f64, 16, 16>, y: &SMatrix<f64, 16, 16>| {
+            x.iter()
+                .zip(y.iter())
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        };
+        assert!(same(&scalar.0, &wide.0), "sandwich");
+        assert!(same(&scalar.1, &wide.1), "weighted outer sum");
+        assert!(same(&scalar.2, &wide.2), "Cholesky factor");
     }
 
     /// Sparse factors (the bit-set passes, up to bit 63 of a 64-column factor), a factor

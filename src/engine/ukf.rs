@@ -340,10 +340,12 @@ where
         repair: CholeskyRepair,
         p: &SMatrix<f64, D, D>,
     ) -> Result<(SMatrix<f64, D, D>, bool)> {
-        let sym = symmetrize(p);
-        if let Some(l) = backend.cholesky_lower(&sym) {
+        // Every backend's factor reads the lower triangle only, and the filter's P is
+        // symmetric (symmetrised after every step): symmetrised here only for a repair.
+        if let Some(l) = backend.cholesky_lower(p) {
             return Ok((l, false));
         }
+        let sym = symmetrize(p);
         let CholeskyRepair::Jitter { max_tries } = repair else {
             return Err(FilterError::NotPositiveDefinite {
                 which: "state covariance P",
