@@ -64,16 +64,16 @@ fn assert_same(label: &str, reference: &FilterRun, run: &FilterRun) {
     let (mut worst, mut worst_instant, mut worst_p): (f64, f64, f64) = (0.0, 0.0, 0.0);
     for (a, b) in reference.estimates.iter().zip(&run.estimates) {
         assert_eq!(a.t, b.t, "{label}");
-        for i in 0..NX {
+        for (i, &scale) in scale.iter().enumerate() {
             assert!(
-                close(a.x[i], b.x[i], scale[i]),
+                close(a.x[i], b.x[i], scale),
                 "{label}: x[{i}] at t = {}: {} vs {}",
                 a.t,
                 a.x[i],
                 b.x[i]
             );
             let d = (a.x[i] - b.x[i]).abs();
-            worst = worst.max(d / scale[i]);
+            worst = worst.max(d / scale);
             worst_instant = worst_instant.max(d / a.x[i].abs().max(1e-6));
         }
         for i in 0..NE {
