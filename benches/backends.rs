@@ -7,8 +7,8 @@
 //!   update of the EKF, the error-state EKF and the UKF on the 16-state INS of
 //!   `fusekit-models`, per backend;
 //! - `rd08_flight`: a whole RD-08 flight (the default scenario, 100 Hz IMU, 10 Hz GPS)
-//!   filtered by the EKF and by the UKF, single-threaded, estimates recorded as
-//!   `run_filter` does;
+//!   filtered by the EKF and by the UKF, single-threaded, with the estimates recorded as
+//!   `run_filter` does and without (`run_filter_unrecorded`: the filtering alone);
 //! - `sweep_kernel/{predict,joseph}` and `sweep_ekf/{predict,update}`: the same at
 //!   n = 6 … 512 on the coupled-oscillator model ([`fusekit::synthetic`]), per backend.
 //!
@@ -27,7 +27,9 @@ use fusekit::synthetic::{AnglesOf3, CoupledOscillators};
 use fusekit::{Continuous, Euclidean, Filter, Kalman, MeasurementModel, ProcessNoise};
 use fusekit_models::ins::{Ins, InsSpace, NE, NX};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{imu_input, run_filter, InsFilter, Rd08Case, Scenario};
+use fusekit_models::scenario::{
+    imu_input, run_filter, run_filter_unrecorded, InsFilter, Rd08Case, Scenario,
+};
 use nalgebra::{SMatrix, SVector};
 
 /// A well-conditioned SPD matrix and a Φ close to identity, reproducible.
@@ -273,29 +275,39 @@ fn ins_predict_pieces(c: &mut Criterion, ins: &Ins16) {
 
 fn rd08_flight(c: &mut Criterion, ins: &Ins16) {
     let imu = &ins.case.log.imu;
+    let gps = Some(&ins.case.log.gps[..]);
     let gps_model = ins.scenario.gps_model();
     let t_end = imu.last().unwrap().t;
     let x0 = ins.scenario.initial_estimate(&ins.case.truth[0]);
+    let label = format!("{:.0}s_{}imu", t_end - imu[0].t, imu.len());
     let mut g = c.benchmark_group("rd08_flight");
     g.sample_size(10);
-    g.bench_function(
-        BenchmarkId::new("ekf", format!("{:.0}s_{}imu", t_end - imu[0].t, imu.len())),
-        |b| {
-            b.iter(|| {
-                let mut f = ins.scenario.build_filter_at(x0, imu[0].t).unwrap();
-                run_filter(&mut f, imu, Some(&ins.case.log.gps), &gps_model, t_end).unwrap()
-            })
-        },
-    );
-    g.bench_function(
-        BenchmarkId::new("ukf", format!("{:.0}s_{}imu", t_end - imu[0].t, imu.len())),
-        |b| {
-            b.iter(|| {
-                let mut f = ins.ukf();
-                run_filter(&mut f, imu, Some(&ins.case.log.gps), &gps_model, t_end).unwrap()
-            })
-        },
-    );
+    // `ekf`, `ukf`: `run_filter`, recording an estimate and its covariance at every IMU
+    // step; `…_unrecorded`: the same filter calls alone (`run_filter_unrecorded`).
+    g.bench_function(BenchmarkId::new("ekf", &label), |b| {
+        b.iter(|| {
+            let mut f = ins.scenario.build_filter_at(x0, imu[0].t).unwrap();
+            run_filter(&mut f, imu, gps, &gps_model, t_end).unwrap()
+        })
+    });
+    g.bench_function(BenchmarkId::new("ekf_unrecorded", &label), |b| {
+        b.iter(|| {
+            let mut f = ins.scenario.build_filter_at(x0, imu[0].t).unwrap();
+            run_filter_unrecorded(&mut f, imu, gps, &gps_model, t_end).unwrap()
+        })
+    });
+    g.bench_function(BenchmarkId::new("ukf", &label), |b| {
+        b.iter(|| {
+            let mut f = ins.ukf();
+            run_filter(&mut f, imu, gps, &gps_model, t_end).unwrap()
+        })
+    });
+    g.bench_function(BenchmarkId::new("ukf_unrecorded", &label), |b| {
+        b.iter(|| {
+            let mut f = ins.ukf();
+            run_filter_unrecorded(&mut f, imu, gps, &gps_model, t_end).unwrap()
+        })
+    });
     g.finish();
 }
 

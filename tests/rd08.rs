@@ -182,3 +182,48 @@ fn ins_and_gps_pass_the_conformance_suite_along_the_flight() {
     let states: Vec<_> = samples.iter().map(|s| s.0).collect();
     check_measurement_model(&scenario.gps_model(), &states, Tolerance::default()).unwrap();
 }
+
+/// The unrecorded run (the benchmarks' "filtering only") makes the same filter calls as
+/// the recorded one: the same innovations and final estimate, to the bit, every engine.
+#[test]
+fn an_unrecorded_run_filters_exactly_like_a_recorded_one() {
+    use fusekit_models::scenario::{run_filter, run_filter_unrecorded, EngineKind};
+    let base = Scenario {
+        duration_s: 5.0,
+        ..Scenario::default()
+    };
+    let case = case(&base);
+    let gps = base.gps_model();
+    let t_end = case.log.imu.last().unwrap().t;
+    for engine in [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf] {
+        let scenario = Scenario {
+            engine,
+            ..base.clone()
+        };
+        let x0 = scenario.initial_estimate(&case.truth[0]);
+        let build = || scenario.build_filter_at(x0, case.log.imu[0].t).unwrap();
+        let (mut a, mut b) = (build(), build());
+        let recorded = run_filter(&mut a, &case.log.imu, Some(&case.log.gps), &gps, t_end).unwrap();
+        let bare =
+            run_filter_unrecorded(&mut b, &case.log.imu, Some(&case.log.gps), &gps, t_end).unwrap();
+        assert_eq!(bare.estimates.len(), 1, "{engine:?}");
+        assert!(recorded.estimates.len() > 400, "{engine:?}");
+        assert_eq!(
+            bare.estimates.last(),
+            recorded.estimates.last(),
+            "{engine:?}"
+        );
+        assert!(!bare.innovations.is_empty());
+        assert_eq!(
+            bare.innovations.len(),
+            recorded.innovations.len(),
+            "{engine:?}"
+        );
+        for (x, y) in bare.innovations.iter().zip(&recorded.innovations) {
+            assert_eq!(x.residual, y.residual, "{engine:?}");
+            assert_eq!(x.nis, y.nis, "{engine:?}");
+        }
+        assert_eq!(bare.wall_time_s, 0.0);
+        assert!(recorded.wall_time_s > 0.0);
+    }
+}

@@ -822,16 +822,53 @@ pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
     t_end: f64,
     observer: &mut dyn RunObserver,
 ) -> Result<FilterRun, FilterError> {
-    let mut run = FilterRun::default();
-    // One estimate per IMU interval and the start: reserved, not regrown (each is ≈ 2 kB).
-    run.estimates
-        .reserve(imu_intervals(imu, filter.time(), t_end).count() + 1);
-    let (mut predicting, mut updating) = (std::time::Duration::ZERO, std::time::Duration::ZERO);
+    drive::<F, true>(filter, imu, gps, gps_model, t_end, observer)
+}
+
+/// [`run_filter`] without its recording: the same filter calls, but only the innovations
+/// and the final estimate are kept, and no clock is read (the times and `steps` stay zero)
+/// — the filtering's own cost, for benchmarks. The final estimate and the innovations are
+/// those of [`run_filter`], to the bit.
+pub fn run_filter_unrecorded<F: Filter<NX, NE, NU>>(
+    filter: &mut F,
+    imu: &[ImuSample],
+    gps: Option<&[GpsFix]>,
+    gps_model: &Gps,
+    t_end: f64,
+) -> Result<FilterRun, FilterError> {
+    let mut run = drive::<F, false>(filter, imu, gps, gps_model, t_end, &mut ())?;
     run.estimates.push(Estimate {
         t: filter.time(),
         x: filter.estimate(),
         p: filter.covariance(),
     });
+    Ok(run)
+}
+
+/// The flight loop of [`run_filter_observed`] (`RECORD`: every estimate, the timings) and
+/// [`run_filter_unrecorded`] (neither).
+fn drive<F: Filter<NX, NE, NU>, const RECORD: bool>(
+    filter: &mut F,
+    imu: &[ImuSample],
+    gps: Option<&[GpsFix]>,
+    gps_model: &Gps,
+    t_end: f64,
+    observer: &mut dyn RunObserver,
+) -> Result<FilterRun, FilterError> {
+    let mut run = FilterRun::default();
+    let now = || RECORD.then(std::time::Instant::now);
+    let (mut predicting, mut updating) = (std::time::Duration::ZERO, std::time::Duration::ZERO);
+    if RECORD {
+        // One estimate per IMU interval and the start: reserved, not regrown (each is
+        // ≈ 2 kB).
+        run.estimates
+            .reserve(imu_intervals(imu, filter.time(), t_end).count() + 1);
+        run.estimates.push(Estimate {
+            t: filter.time(),
+            x: filter.estimate(),
+            p: filter.covariance(),
+        });
+    }
     let gps = gps.unwrap_or(&[]);
     let mut next_fix = gps.partition_point(|f| f.t <= filter.time());
     for (a, b) in imu_intervals(imu, filter.time(), t_end) {
@@ -843,25 +880,31 @@ pub fn run_filter_observed<F: Filter<NX, NE, NU>>(
                 continue;
             }
             let z = SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h);
-            let started = std::time::Instant::now();
+            let started = now();
             // A stamp within the tolerance after b is fused at b.
             filter.predict_to(&u, fix.t.min(b.t).max(filter.time()))?;
-            let predicted = std::time::Instant::now();
+            let predicted = now();
             let innovation = filter.update(gps_model, &z)?;
-            predicting += predicted - started;
-            updating += predicted.elapsed();
+            if let (Some(started), Some(predicted)) = (started, predicted) {
+                predicting += predicted - started;
+                updating += predicted.elapsed();
+            }
             run.innovations.push(innovation);
         }
-        let started = std::time::Instant::now();
+        let started = now();
         filter.predict_to(&u, b.t)?;
-        predicting += started.elapsed();
-        run.steps += 1;
-        run.estimates.push(Estimate {
-            t: filter.time(),
-            x: filter.estimate(),
-            p: filter.covariance(),
-        });
-        observer.step(filter.time());
+        if let Some(started) = started {
+            predicting += started.elapsed();
+        }
+        if RECORD {
+            run.steps += 1;
+            run.estimates.push(Estimate {
+                t: filter.time(),
+                x: filter.estimate(),
+                p: filter.covariance(),
+            });
+            observer.step(filter.time());
+        }
     }
     run.predict_time_s = predicting.as_secs_f64();
     run.update_time_s = updating.as_secs_f64();
