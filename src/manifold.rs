@@ -843,16 +843,21 @@ mod tests {
             (0.4, 0.0),
             (0.05, 1e-8),
             (0.4, 1e-8),
+            // The UKF's setting (below ≈ 3e-4 rad of spread its test cannot fire before the
+            // round-off floor's, and the iteration ends as at 0).
+            (1e-4, 1e-12),
+            (0.05, 1e-12),
+            (0.4, 1e-12),
         ] {
             let (points, weights) = sigma_like(scale);
             let reference = karcher_mean(&sp, &points, &weights, points[0]);
             let mut devs = vec![SVector::<f64, 5>::zeros(); points.len()];
             let mu = sp.mean_and_deviations(&points, &weights, &points[0], relative, &mut devs);
             let gap = sp.minus(&mu, &reference);
-            let (rotation, position) = if relative > 0.0 {
-                (1e-9, 1e-7)
-            } else {
-                (1e-13, 1e-11)
+            let (rotation, position) = match relative {
+                0.0 => (1e-13, 1e-11),
+                1e-12 => (1e-12, 1e-10),
+                _ => (1e-9, 1e-7),
             };
             assert!(gap.fixed_rows::<3>(1).amax() < rotation, "{scale}: {gap}");
             assert!(

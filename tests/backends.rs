@@ -6,11 +6,12 @@
 //! "Relative": each state component against its own size, floored at its largest size
 //! over the flight (a bias estimated up from zero or a quaternion component crossing zero
 //! is compared on its own scale, not on a floor of nothing); each covariance entry against
-//! the scale `√(PᵢᵢPⱼⱼ)` of its row and column. The worst difference against the size at
-//! the instant alone (floored at 1e-6) is printed beside it: the Kalman engines meet 1e-9
-//! on that reading too (≈ 6e-11); the UKF sits at its round-off floor there, ≈ 1e-9 (its
-//! sample covariances' sums of products carry ≈ ε relative to their largest terms into a
-//! gyro bias of 5e-5 rad/s at 0.8 s), 1e-13 on the flight's scale.
+//! the scale `√(PᵢᵢPⱼⱼ)` of its row and column. The Kalman engines are also held to 1e-9
+//! of each component's size at the instant (floored at 1e-6; measured ≈ 6e-11). The UKF
+//! is not: on that reading it sits at its round-off floor, ≈ 1e-9 (4e-10–8e-10 measured;
+//! 1.8e-6 with a fused Cholesky factor in the fixed backend: its sample covariances' sums
+//! of products and its sigma points' quantised geodetic coordinates carry a changed last
+//! bit into components passing near zero), against ≈ 3e-13 on the flight's scale.
 //!
 //! The UKF meets 1e-9 since its update reads `H` as central differences along the factor
 //! (structural zeros stay exact) and its sigma-point mean settles to 1e-12 of the spread:
@@ -47,7 +48,9 @@ fn close(a: f64, b: f64, floor: f64) -> bool {
 }
 
 /// Every estimate, covariance and innovation of `run` agrees with `reference`.
-fn assert_same(label: &str, reference: &FilterRun, run: &FilterRun) {
+/// With `at_the_instant`, each state component is also held to 1e-9 of its size at that
+/// instant (floored at 1e-6): the Kalman engines meet that reading too.
+fn assert_same(label: &str, reference: &FilterRun, run: &FilterRun, at_the_instant: bool) {
     assert_eq!(reference.estimates.len(), run.estimates.len(), "{label}");
     assert_eq!(
         reference.innovations.len(),
@@ -64,16 +67,23 @@ fn assert_same(label: &str, reference: &FilterRun, run: &FilterRun) {
     let (mut worst, mut worst_instant, mut worst_p): (f64, f64, f64) = (0.0, 0.0, 0.0);
     for (a, b) in reference.estimates.iter().zip(&run.estimates) {
         assert_eq!(a.t, b.t, "{label}");
-        for (i, &scale) in scale.iter().enumerate() {
+        for (i, &floor) in scale.iter().enumerate() {
             assert!(
-                close(a.x[i], b.x[i], scale),
+                close(a.x[i], b.x[i], floor),
                 "{label}: x[{i}] at t = {}: {} vs {}",
                 a.t,
                 a.x[i],
                 b.x[i]
             );
+            assert!(
+                !at_the_instant || close(a.x[i], b.x[i], 1e-6),
+                "{label}: x[{i}] at t = {}, at the instant: {} vs {}",
+                a.t,
+                a.x[i],
+                b.x[i]
+            );
             let d = (a.x[i] - b.x[i]).abs();
-            worst = worst.max(d / scale);
+            worst = worst.max(d / floor);
             worst_instant = worst_instant.max(d / a.x[i].abs().max(1e-6));
         }
         for i in 0..NE {
@@ -140,15 +150,18 @@ fn kalman_agrees(engine: EngineKind) {
     let reference = run_engine(&scenario, &case, NalgebraFixed);
     assert!(reference.innovations.len() > 100);
     let label = format!("{engine:?}");
+    let at_the_instant = engine != EngineKind::Ukf;
     assert_same(
         &format!("{label} nalgebra-dynamic"),
         &reference,
         &run_engine(&scenario, &case, NalgebraDynamic::default()),
+        at_the_instant,
     );
     assert_same(
         &format!("{label} faer"),
         &reference,
         &run_engine(&scenario, &case, Faer::default()),
+        at_the_instant,
     );
 }
 
@@ -191,7 +204,7 @@ fn backend_scratch_is_not_serialised() {
 /// Why the UKF updates in Joseph form: on the fixed backend alone, `P₀` scaled by
 /// `1 + 4ε` changes the state after 0.8 s of flight by more than 1e-7 relative with the
 /// standard form `P − K S Kᵀ` (measured 5.5e-6), and by less than the 1e-9 the backends
-/// are held to with the Joseph form (measured 2.3e-12).
+/// are held to with the Joseph form (measured 3.4e-13).
 #[test]
 fn ukf_joseph_form_does_not_amplify_round_off() {
     let scenario = scenario();

@@ -444,3 +444,60 @@ fn manifold_eskf_is_unchanged_by_failed_steps() {
         .is_err());
     assert_eq!(snapshot(&f), before);
 }
+
+/// A covariance that fails its factorisation: the UKF's `Jitter` policy repairs it, counts
+/// the repair and updates from the repaired prior in both covariance forms alike; the
+/// `Error` policy rejects the step and leaves the filter as it was.
+#[test]
+fn ukf_repairs_or_rejects_a_covariance_that_fails_its_factor() {
+    use fusekit::engine::{CholeskyRepair, CovarianceUpdate, Ukf, UkfConfig};
+    // Zero velocity variances: positive semi-definite, not definite.
+    let singular = Matrix4::from_diagonal(&Vector4::new(4.0, 4.0, 0.0, 0.0));
+    let ukf = |repair, update| {
+        let config = UkfConfig {
+            repair,
+            kalman: KalmanConfig {
+                update,
+                ..KalmanConfig::default()
+            },
+            ..UkfConfig::default()
+        };
+        Ukf::new(Discrete(Cv), Euclidean, x0(), singular, noise(), 0.0)
+            .unwrap()
+            .with_config(config)
+            .unwrap()
+    };
+    let z = Vector2::new(10.5, -5.5);
+    let jitter = CholeskyRepair::Jitter { max_tries: 4 };
+    let (mut joseph, mut standard) = (
+        ukf(jitter, CovarianceUpdate::Joseph),
+        ukf(jitter, CovarianceUpdate::Standard),
+    );
+    joseph.update(&good_sensor(), &z).unwrap();
+    standard.update(&good_sensor(), &z).unwrap();
+    assert_eq!((joseph.repairs(), standard.repairs()), (1, 1));
+    let (a, b) = (joseph.covariance(), standard.covariance());
+    assert!((a - b).amax() < 1e-12 * a.amax(), "{a} vs {b}");
+    assert!((joseph.estimate() - standard.estimate()).amax() < 1e-12);
+    // Position variances 4 → 4·1/(4 + 1) = 0.8.
+    assert!(
+        (a[(0, 0)] - 0.8).abs() < 1e-9 && (a[(1, 1)] - 0.8).abs() < 1e-9,
+        "{a}"
+    );
+
+    let mut strict = ukf(CholeskyRepair::Error, CovarianceUpdate::Joseph);
+    let before = snapshot(&strict);
+    for r in [
+        strict.predict(&Vector2::zeros(), 0.1).map(|_| ()),
+        strict.update(&good_sensor(), &z).map(|_| ()),
+    ] {
+        assert_eq!(
+            r,
+            Err(FilterError::NotPositiveDefinite {
+                which: "state covariance P"
+            })
+        );
+        assert_eq!(snapshot(&strict), before);
+    }
+    assert_eq!(strict.repairs(), 0);
+}

@@ -115,8 +115,9 @@ impl Backend for NalgebraFixed {
         w: &[f64],
     ) -> SMatrix<f64, K, L> {
         check_outer_lengths(a.len(), b.len(), w.len());
-        // Dispatched by the work (a sum over the points), not the output's size: the
-        // fused multiply-adds must not run as libm calls below the dispatch threshold.
+        // Dispatched by the work (a sum over the points), not the output's size: below the
+        // dispatch threshold the fused multiply-adds run as libm calls, so only sums of
+        // fewer than 64 terms do.
         vectorized(
             a.len() * K * L,
             #[inline(always)]

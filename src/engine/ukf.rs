@@ -3,7 +3,8 @@
 //! Sigma points are drawn in the tangent space of the model's state space and mapped with
 //! `⊞`; means are taken on the manifold by iterating `μ ← μ ⊞ Σ wᵢ (χᵢ ⊟ μ)` (so a
 //! quaternion mean is a proper rotation mean, not an average of components), covariances
-//! from the `⊟` deviations. The covariance is `D×D` in the tangent space.
+//! from the `⊟` deviations about that mean (the update's cross-covariance from the tangent
+//! offsets the points were drawn at). The covariance is `D×D` in the tangent space.
 //!
 //! Cholesky failures — the top complaint of FilterPy's UKF users — are handled by a
 //! documented policy ([`CholeskyRepair`]) and counted, never a panic.
@@ -69,6 +70,14 @@ pub struct SigmaWeights {
     pub cov: Vec<f64>,
     /// Whether the set includes the centre point.
     pub has_center: bool,
+}
+
+impl SigmaWeights {
+    /// The index of the first point of the `±` pairs (after the centre, if the set has
+    /// one): point `first + i` is drawn at `+√c Lᵢ`, point `first + D + i` at `−√c Lᵢ`.
+    pub fn first_pair(&self) -> usize {
+        usize::from(self.has_center)
+    }
 }
 
 impl SigmaPoints {
@@ -340,12 +349,10 @@ where
         repair: CholeskyRepair,
         p: &SMatrix<f64, D, D>,
     ) -> Result<(SMatrix<f64, D, D>, bool)> {
-        // Every backend's factor reads the lower triangle only, and the filter's P is
-        // symmetric (symmetrised after every step): symmetrised here only for a repair.
-        if let Some(l) = backend.cholesky_lower(p) {
+        let sym = symmetrize(p);
+        if let Some(l) = backend.cholesky_lower(&sym) {
             return Ok((l, false));
         }
-        let sym = symmetrize(p);
         let CholeskyRepair::Jitter { max_tries } = repair else {
             return Err(FilterError::NotPositiveDefinite {
                 which: "state covariance P",
@@ -374,8 +381,9 @@ where
         Ok((l, true))
     }
 
-    /// Fills `self.points` with sigma points of `(x, P)`; returns the lower Cholesky factor
-    /// they were drawn from and whether P was repaired.
+    /// Fills `self.points` with sigma points of `(x, P)` and `self.offsets` with the tangent
+    /// offsets they were drawn at (in [`SigmaWeights::first_pair`]'s layout); returns the
+    /// lower Cholesky factor they were drawn from and whether P was repaired.
     fn draw(
         &mut self,
         x: &SVector<f64, N>,
@@ -390,12 +398,10 @@ where
             .weights
             .as_ref()
             .expect("weights are set at construction");
-        let s = w.scale.sqrt();
-        let mut k = 0;
+        let (s, k) = (w.scale.sqrt(), w.first_pair());
         if w.has_center {
             self.points[0] = *x;
             self.offsets[0] = SVector::zeros();
-            k = 1;
         }
         let (space, points, offsets) = (&self.space, &mut self.points, &mut self.offsets);
         vectorized(
@@ -422,7 +428,9 @@ where
     /// is a discrete choice, and a stop one pass earlier or later must not show in the
     /// estimates (at 1e-8 it did: two backends' round-off chose differently at 0.7 s of
     /// the RD-08 flight and the state moved by 1e-8 relative; 1e-12 costs ≈ one pass more
-    /// per predict, 7 % of the UKF's instructions).
+    /// per predict, 7 % of the UKF's instructions). Below ≈ 3e-4 rad of attitude spread
+    /// that test cannot fire before the round-off floor's (a step of ≈ 2e-16 rad), and the
+    /// iteration ends as a full Karcher mean does.
     fn mean_of_points(&mut self) -> SVector<f64, N> {
         const RELATIVE: f64 = 1e-12;
         let w = self
@@ -547,8 +555,9 @@ where
         for (dz, zi) in zdev.iter_mut().zip(zs.iter()) {
             *dz = model.residual(zi, &z_ref) - zbar_offset;
         }
-        // The state deviations χᵢ ⊟ x̄ are the tangent offsets the points were drawn at,
-        // exactly: taken as drawn, not recomputed through ⊟ (which would round them anew).
+        // The state deviations χᵢ ⊟ x̄ are the tangent offsets the points were drawn at
+        // (exactly so in exact arithmetic, for rotation offsets below π; beyond, ⊟ would
+        // wrap them): taken as drawn, not recomputed through ⊟, which would round anew.
         let s = symmetrize(&(r + self.backend.weighted_outer(zdev, zdev, &w.cov)));
         let pxz: SMatrix<f64, D, M> = self.backend.weighted_outer(&self.offsets, zdev, &w.cov);
         // ν = z ⊟ ẑ with ẑ = z_ref + offset.
@@ -577,25 +586,32 @@ where
         let mut x = self.space.plus(&x0, &dx);
         let joseph = match self.config.kalman.update {
             CovarianceUpdate::Joseph => {
-                statistical_linearization(&factor, w.scale.sqrt(), usize::from(w.has_center), zdev)
+                statistical_linearization(&factor, w.scale.sqrt(), w.first_pair(), zdev)
             }
             CovarianceUpdate::Standard => None,
         };
+        // The prior the points stand for: P itself, or the repaired LLᵀ they were drawn from
+        // (with which S and P_xz are consistent).
+        let p_bar = if repaired {
+            factor * factor.transpose()
+        } else {
+            p0
+        };
         let mut p = match joseph {
             Some(h) => {
-                // The effective noise R + Σ wᵢ eᵢ eᵢᵀ with eᵢ = Δzᵢ − H Δxᵢ, what the sigma
+                // The effective noise R + Σ wᵢ eᵢ eᵢᵀ with eᵢ = Δzᵢ − H oᵢ, what the sigma
                 // points see beyond the linear fit: summed from the small eᵢ, not as the
                 // difference P_zz − H P_xz of two large matrices.
-                for ((e, dz), dx) in linear_misfit.iter_mut().zip(zdev.iter()).zip(&self.offsets) {
-                    *e = dz - h * dx;
+                for ((e, dz), o) in linear_misfit.iter_mut().zip(zdev.iter()).zip(&self.offsets) {
+                    *e = dz - h * o;
                 }
                 let misfit = self
                     .backend
                     .weighted_outer(linear_misfit, linear_misfit, &w.cov);
                 let r_eff = symmetrize(&(r + misfit));
-                self.backend.joseph(&gain, &h, &p0, &r_eff)
+                self.backend.joseph(&gain, &h, &p_bar, &r_eff)
             }
-            None => self.backend.downdate(&p0, &gain, &s),
+            None => self.backend.downdate(&p_bar, &gain, &s),
         };
         if !Sp::EUCLIDEAN && self.config.kalman.reset_covariance {
             let (_, reset) = jacobian(&SVector::<f64, D>::zeros(), |e| {
@@ -628,33 +644,38 @@ where
 }
 
 /// The statistically linearised measurement matrix `H = P_xzᵀ P̄⁻¹` of a sigma-point set
-/// drawn at `x ⊞ (±s Lᵢ)` (`LLᵀ = P̄`, the pairs from index `first`), from the
-/// measurement deviations `zdev`: with the pairs' weights `1/(2s²)` it is exactly
-/// `H = Δ L⁻¹ / (2s)`, `Δᵢ = Δz₊ᵢ − Δz₋ᵢ` — central differences along the factor's
-/// columns. `None` when `L` is singular.
+/// drawn at `x ⊞ (±√c Lᵢ)` (`LLᵀ = P̄`, the pairs from index `first`), from the
+/// measurement deviations `zdev`: with the pairs' weights `1/(2c)` (every set's; the
+/// centre's offset is zero and drops out) it is exactly `H = Δ L⁻¹ / (2√c)`,
+/// `Δᵢ = Δz₊ᵢ − Δz₋ᵢ` — central differences along the factor's columns. `None` when `L`
+/// is singular.
 ///
-/// One triangular solve, and a structural zero stays zero: where the measurement does not
-/// depend on a state (GPS on attitude or biases), `Δᵢ = 0` exactly for the factor's later
-/// columns and so is `H` there. (`P_xzᵀ P̄⁻¹` by two solves spread the round-off of `P_xz`
+/// One triangular solve, and structural zeros stay zero: column `i` of `L` moves only the
+/// states from `i` on, so where the measurement does not depend on the states from some
+/// index on (GPS on attitude and biases, which follow the position), `Δᵢ = 0` exactly for
+/// those columns and so is `H`. (`P_xzᵀ P̄⁻¹` by two solves spread the round-off of `P_xz`
 /// into every column: on the INS it moved the position–attitude correlations at the first
 /// GPS fix by 3.5e-12 between backends.)
 ///
-/// With it and the effective noise `R + Σ wᵢ eᵢ eᵢᵀ` (`eᵢ = Δzᵢ − H Δxᵢ`) the Joseph form
-/// `(I − KH) P̄ (I − KH)ᵀ + K R_eff Kᵀ` is exactly the UKF's `P̄ − K S Kᵀ` in exact
-/// arithmetic, for any measurement model (`H P̄ Hᵀ + R_eff = S`, `P̄ Hᵀ = P_xz`). In floating
-/// point it is not: on the INS the first GPS fix takes the latitude variance from 4e-4 to
-/// 6e-13 rad², which `P̄ − K S Kᵀ` forms as a difference of numbers ≈ 4e-4, leaving
-/// relative errors ≈ 1e-7 that the later fixes amplify (a 4-ulp change of P₀ moved the
-/// state by 1e-5 relative; the EKF's standard form does the same, its Joseph form does not).
+/// With it and the effective noise `R + Σ wᵢ eᵢ eᵢᵀ` (`eᵢ = Δzᵢ − H oᵢ`, `oᵢ` the drawn
+/// offsets) the Joseph form `(I − KH) P̄ (I − KH)ᵀ + K R_eff Kᵀ` is exactly the UKF's
+/// `P̄ − K S Kᵀ` in exact arithmetic, for any measurement model (`H P̄ Hᵀ + R_eff = S`,
+/// `P̄ Hᵀ = P_xz`). In floating point it is not: on the INS the first GPS fix takes the
+/// latitude variance from 4e-4 to 6e-13 rad², which `P̄ − K S Kᵀ` forms as a difference of
+/// numbers ≈ 4e-4, leaving relative errors ≈ 1e-7 that the later fixes amplify (a 4-ulp
+/// change of P₀ moves the state by 5.5e-6 relative within 0.8 s; the EKF's standard form
+/// does the same, its Joseph form does not).
 fn statistical_linearization<const D: usize, const M: usize>(
     factor: &SMatrix<f64, D, D>,
-    s: f64,
+    sqrt_scale: f64,
     first: usize,
     zdev: &[SVector<f64, M>],
 ) -> Option<SMatrix<f64, M, D>> {
-    let half = 0.5 / s;
-    let delta_t =
-        SMatrix::<f64, D, M>::from_fn(|i, r| (zdev[first + i][r] - zdev[first + D + i][r]) * half);
+    debug_assert_eq!(zdev.len(), first + 2 * D);
+    let inv_2s = 0.5 / sqrt_scale;
+    let delta_t = SMatrix::<f64, D, M>::from_fn(|i, r| {
+        (zdev[first + i][r] - zdev[first + D + i][r]) * inv_2s
+    });
     Some(factor.tr_solve_lower_triangular(&delta_t)?.transpose())
 }
 
