@@ -742,6 +742,17 @@ pub struct Estimate {
     pub p: SMatrix<f64, NE, NE>,
 }
 
+impl Estimate {
+    /// `filter`'s estimate and tangent covariance at its time.
+    pub fn now<F: Filter<NX, NE, NU>>(filter: &F) -> Self {
+        Estimate {
+            t: filter.time(),
+            x: filter.estimate(),
+            p: filter.covariance(),
+        }
+    }
+}
+
 /// What a filter run produced.
 #[derive(Debug, Clone, Default)]
 pub struct FilterRun {
@@ -837,11 +848,7 @@ pub fn run_filter_unrecorded<F: Filter<NX, NE, NU>>(
     t_end: f64,
 ) -> Result<FilterRun, FilterError> {
     let mut run = drive::<F, false>(filter, imu, gps, gps_model, t_end, &mut ())?;
-    run.estimates.push(Estimate {
-        t: filter.time(),
-        x: filter.estimate(),
-        p: filter.covariance(),
-    });
+    run.estimates.push(Estimate::now(filter));
     Ok(run)
 }
 
@@ -863,11 +870,7 @@ fn drive<F: Filter<NX, NE, NU>, const RECORD: bool>(
         // ≈ 2 kB).
         run.estimates
             .reserve(imu_intervals(imu, filter.time(), t_end).count() + 1);
-        run.estimates.push(Estimate {
-            t: filter.time(),
-            x: filter.estimate(),
-            p: filter.covariance(),
-        });
+        run.estimates.push(Estimate::now(filter));
     }
     let gps = gps.unwrap_or(&[]);
     let mut next_fix = gps.partition_point(|f| f.t <= filter.time());
@@ -898,11 +901,7 @@ fn drive<F: Filter<NX, NE, NU>, const RECORD: bool>(
         }
         if RECORD {
             run.steps += 1;
-            run.estimates.push(Estimate {
-                t: filter.time(),
-                x: filter.estimate(),
-                p: filter.covariance(),
-            });
+            run.estimates.push(Estimate::now(filter));
             observer.step(filter.time());
         }
     }
