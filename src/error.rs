@@ -27,6 +27,21 @@ pub enum FilterError {
         /// Which matrix (e.g. "innovation covariance S").
         which: &'static str,
     },
+    /// A matrix to be inverted is positive definite only in name: some direction of it is
+    /// determined by the others to within round-off, so its inverse amplifies round-off
+    /// into the result (an RTS gain along a quaternion's norm, say).
+    #[error("{which} at t = {t} s is numerically singular: a direction keeps only {ratio:.1e} of its variance given the others (below {threshold:.0e})")]
+    IllConditioned {
+        /// Which matrix (e.g. "predicted covariance (smoother)").
+        which: &'static str,
+        /// The time it belongs to (s).
+        t: f64,
+        /// The smallest ratio of a variable's variance given the others to its own
+        /// variance (1 for uncorrelated variables, 0 for a singular matrix).
+        ratio: f64,
+        /// The smallest ratio accepted.
+        threshold: f64,
+    },
     /// A time step that is negative or not finite.
     #[error("invalid time step dt = {dt} s: it must be finite and non-negative")]
     InvalidStep {

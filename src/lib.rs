@@ -10,8 +10,12 @@
 //! - [`model`], [`manifold`]: process / measurement models and state spaces with `⊞`/`⊟`;
 //! - [`engine`]: the filters and their numerical policy; [`backend`]: the covariance algebra
 //!   they run on (nalgebra fixed-size by default, nalgebra dynamic, faer), one type parameter;
+//! - [`eval`]: truth ⊟ estimate, NEES per named block, RMS; [`sim`]: noisy measurements,
+//!   sensor stamps and truth for any model;
 //! - [`stats`]: NEES/NIS and χ² bounds; [`testing`]: the conformance suite for user models;
 //! - [`synthetic`]: a model of any size `N` (coupled oscillators) for benchmarks;
+//! - [`run`]: the pipeline above one predict/update — inputs and measurement streams merged
+//!   in time order, observers, recording, smoothing on the run's grid;
 //! - [`montecarlo`]: the parallel Monte Carlo harness and its ANEES / ANIS / RMS reducers.
 #![deny(missing_docs)]
 
@@ -20,18 +24,22 @@ pub mod backend;
 pub mod dual;
 pub mod engine;
 pub mod error;
+pub mod eval;
 pub mod manifold;
 pub mod model;
 pub mod montecarlo;
+pub mod run;
 pub mod scalar;
+pub mod sim;
 pub mod stats;
 pub mod synthetic;
 pub mod testing;
 
 pub use dual::Dual;
 pub use engine::{
-    CholeskyRepair, CovarianceUpdate, Ekf, Eskf, Filter, Innovation, InputNoiseScaling, Kalman,
-    KalmanConfig, Normalization, ProcessNoise, SigmaPoints, Ukf, UkfConfig,
+    CholeskyRepair, CovarianceUpdate, Ekf, Engine, EngineKind, Eskf, Filter, FilterBuilder, Gate,
+    Innovation, InputNoiseScaling, Kalman, KalmanConfig, Normalization, ProcessNoise, SigmaPoints,
+    SmoothedEstimate, Smoother, Ukf, UkfConfig,
 };
 pub use error::FilterError;
 pub use manifold::{Euclidean, QuaternionBlock, StateSpace};

@@ -381,6 +381,64 @@ where
     .1
 }
 
+/// A tangent covariance `P_D` (`D×D`) at `x` written in the ambient coordinates (`N×N`),
+/// for engines whose covariance is ambient (the additive EKF).
+///
+/// `E P_D Eᵀ` with `E` = [`StateSpace::ambient_of_tangent`] holds the same uncertainty,
+/// but it is singular along the `N − D` ambient directions the tangent space does not have
+/// (a quaternion's norm): a filter accepts it, yet an RTS smoother inverting a predicted
+/// covariance along them returns garbage. So those directions get a variance too: with
+/// `J` = [`StateSpace::tangent_of_ambient`] and `Π = I − E J` (the projection onto them
+/// along the tangent directions; `Π = q qᵀ` on a unit quaternion's block),
+///
+/// `P_N = E P_D Eᵀ + s Π Πᵀ`, `s = Σᵢ (ΠΠᵀ)ᵢᵢ (E P_D Eᵀ)ᵢᵢ / Σᵢ (ΠΠᵀ)ᵢᵢ`,
+///
+/// the mean ambient variance of the coordinates those directions live in: `P_N` is then as
+/// well conditioned as `P_D`, and reading it back in the tangent space gives `P_D` again
+/// (`J P_N Jᵀ = P_D`, since `J Π = 0`). Euclidean spaces return `P_D` unchanged.
+///
+/// ```
+/// use fusekit::manifold::{ambient_covariance, QuaternionBlock, StateSpace};
+/// use nalgebra::{SMatrix, SVector};
+///
+/// let space = QuaternionBlock::<0, 4, 3>;
+/// let x = SVector::<f64, 4>::new(0.6, 0.0, 0.8, 0.0);
+/// let p_tangent = SMatrix::<f64, 3, 3>::from_diagonal_element(0.01);
+/// let p = ambient_covariance(&space, &x, &p_tangent);
+/// assert!(p.cholesky().is_some()); // no singular direction
+/// let back = space.tangent_covariance(&x, &p);
+/// assert!((back - p_tangent).amax() < 1e-15);
+/// ```
+pub fn ambient_covariance<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    x: &SVector<f64, N>,
+    p: &SMatrix<f64, D, D>,
+) -> SMatrix<f64, N, N>
+where
+    Sp: StateSpace<N, D> + ?Sized,
+{
+    if Sp::EUCLIDEAN && N == D {
+        return SMatrix::from_column_slice(p.as_slice());
+    }
+    let e = space.ambient_of_tangent(x);
+    let j = space.tangent_of_ambient(x);
+    let tangent_part = symmetrize(&sparse_sandwich(&e, p));
+    let pi = SMatrix::<f64, N, N>::identity() - e * j;
+    let missing = symmetrize(&(pi * pi.transpose()));
+    let weight: f64 = missing.diagonal().sum();
+    if !(weight > 0.0) {
+        return tangent_part;
+    }
+    let s = missing
+        .diagonal()
+        .iter()
+        .zip(tangent_part.diagonal().iter())
+        .map(|(w, v)| w * v)
+        .sum::<f64>()
+        / weight;
+    tangent_part + missing * s
+}
+
 /// The weighted mean of `points` on the manifold (the Karcher / Fréchet mean for
 /// non-negative weights): starting from the point of largest weight, iterate
 /// `μ ← μ ⊞ Σ wᵢ (χᵢ ⊟ μ)` to convergence ([`karcher_mean`]). Weights should sum to 1;

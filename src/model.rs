@@ -57,8 +57,18 @@ pub trait MeasurementModel<const N: usize, const M: usize> {
     /// The predicted measurement.
     fn measure<S: Scalar>(&self, x: &SVector<S, N>) -> SVector<S, M>;
 
-    /// The measurement noise covariance `R`.
+    /// The measurement noise covariance `R` (the nominal one, when it depends on the
+    /// state or the time: see [`MeasurementModel::noise_at`]).
     fn noise(&self) -> SMatrix<f64, M, M>;
+
+    /// The noise covariance `R(x, t)` at state `x` and time `t`: what every engine and
+    /// [`crate::sim`] use. The default is [`MeasurementModel::noise`]; override it for
+    /// noise that depends on the state or the time (a radar whose range noise grows with
+    /// range, a GPS that reports its accuracy per fix, a barometer noisier at high Mach).
+    /// Engines evaluate it at the prior estimate `x̄` of the update.
+    fn noise_at(&self, _x: &SVector<f64, N>, _t: f64) -> SMatrix<f64, M, M> {
+        self.noise()
+    }
 
     /// The innovation `z ⊟ ẑ`. Override it to wrap angles or handle other manifolds.
     fn residual(&self, z: &SVector<f64, M>, predicted: &SVector<f64, M>) -> SVector<f64, M> {

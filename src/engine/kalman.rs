@@ -5,12 +5,14 @@ use serde::{Deserialize, Serialize};
 
 use super::linearize::{process_noise, step_jacobians};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
-use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
+use super::{
+    CovarianceUpdate, Filter, Gate, Innovation, KalmanConfig, Normalization, ProcessNoise,
+};
 use crate::autodiff::jacobian;
 use crate::backend::{sparse_sandwich, symmetrize, vectorized, Backend, NalgebraFixed};
 use crate::dual::Dual;
 use crate::error::{check_bounded, check_finite, FilterError, Result};
-use crate::manifold::{chart_jacobian, Euclidean, StateSpace};
+use crate::manifold::{ambient_covariance, chart_jacobian, Euclidean, StateSpace};
 use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
 use crate::stats::chi2_quantile;
@@ -64,8 +66,31 @@ where
     P: Propagator<N, U>,
     Sp: StateSpace<N, D>,
 {
-    /// An EKF starting at `x0` with ambient covariance `p0` (`N×N`) at time `t0`.
+    /// An EKF starting at `x0` with *tangent* covariance `p0` (`D×D`, like every engine's)
+    /// at time `t0`; the filter carries it in the ambient coordinates as
+    /// [`ambient_covariance`] writes it (non-singular along the directions the tangent
+    /// space does not have, such as a quaternion's norm). For a Euclidean model the two are
+    /// the same matrix.
     pub fn ekf(
+        propagator: P,
+        space: Sp,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, D, D>,
+        noise: ProcessNoise<U, D>,
+        t0: f64,
+    ) -> Result<Self> {
+        check_finite("initial state", x0.as_slice())?;
+        check_finite("initial covariance", p0.as_slice())?;
+        let ambient = ambient_covariance(&space, &x0, &p0);
+        Self::with_chart(propagator, space, Euclidean, x0, ambient, noise, t0)
+    }
+
+    /// An EKF starting at `x0` with an *ambient* covariance `p0` (`N×N`) given as is: a
+    /// reference that states its `P₀` per ambient component (the RD-08 paper's Table 3
+    /// gives σ per quaternion component). A `P₀` singular along a direction the tangent
+    /// space lacks is accepted here, but its RTS smoother will refuse to run
+    /// ([`FilterError::IllConditioned`]); [`Kalman::ekf`] avoids that.
+    pub fn ekf_ambient(
         propagator: P,
         space: Sp,
         x0: SVector<f64, N>,
@@ -251,12 +276,13 @@ where
         &mut self,
         model: &H,
         z: &SVector<f64, M>,
+        gate: Gate,
     ) -> Result<Innovation<M>>
     where
         H: MeasurementModel<N, M>,
     {
         check_finite("measurement z", z.as_slice())?;
-        let r = model.noise();
+        let r = model.noise_at(&self.x, self.t);
         check_finite("measurement noise R", r.as_slice())?;
         let (zhat, h) = jacobian(&SVector::<f64, K>::zeros(), |d| {
             model.measure(&self.chart.plus(&lift::<Dual<K>, N>(&self.x), d))
@@ -278,7 +304,12 @@ where
             nis,
             accepted: true,
         };
-        if let Some(threshold) = self.gate_threshold(M) {
+        let threshold = match gate {
+            Gate::Filter => self.gate_threshold(M),
+            Gate::Off => None,
+            Gate::Nis(threshold) => Some(threshold),
+        };
+        if let Some(threshold) = threshold {
             if nis.is_nan() || nis > threshold {
                 record.accepted = false;
                 return Ok(record);
@@ -342,14 +373,19 @@ where
         )
     }
 
-    fn update<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>
+    fn update_gated<H, const M: usize>(
+        &mut self,
+        model: &H,
+        z: &SVector<f64, M>,
+        gate: Gate,
+    ) -> Result<Innovation<M>>
     where
         H: MeasurementModel<N, M>,
     {
         vectorized(
             K * K,
             #[inline(always)]
-            || self.update_step(model, z),
+            || self.update_step(model, z, gate),
         )
     }
 
@@ -385,10 +421,13 @@ where
         let smoothed = rts(&self.chart, history, (self.t, self.x, self.p))?;
         Ok(smoothed
             .into_iter()
-            .map(|(t, x, p)| SmoothedEstimate {
-                t,
-                p: tangent_covariance(&self.chart, &self.space, &x, &p),
-                x,
+            .map(|(t, mut x, p)| {
+                let p = tangent_covariance(&self.chart, &self.space, &x, &p);
+                // The additive correction leaves the manifold (|q| ≠ 1), as an update does.
+                if self.config.normalization != Normalization::Never {
+                    self.space.normalize(&mut x);
+                }
+                SmoothedEstimate { t, x, p }
             })
             .collect())
     }

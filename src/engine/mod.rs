@@ -6,15 +6,20 @@
 //!   covariance `D×D` in the tangent space, corrections injected with `⊞`, covariance reset.
 //! - [`Ukf`]: the unscented filter on the manifold (sigma points mapped with `⊞`).
 //!
-//! Both are [`Kalman`] with a different *chart* (the coordinates the covariance lives in),
+//! - [`Engine`]: any of them, chosen at run time by an [`EngineKind`] (`"ekf"`, `"eskf"`,
+//!   `"ukf"`), built by a [`FilterBuilder`] from one tangent-space `P₀`.
+//!
+//! The first two are [`Kalman`] with a different *chart* (the coordinates the covariance lives in),
 //! so they share every line of the predict and update. All Jacobians — `Φ`, `G`, `H`, the
 //! reset — come from autodiff through the model and the chart's `⊞`/`⊟`.
 
+mod by_name;
 mod kalman;
 mod linearize;
 mod smoother;
 mod ukf;
 
+pub use by_name::{Engine, EngineKind, FilterBuilder, InitialCovariance};
 pub use kalman::{Ekf, Eskf, Kalman};
 pub use smoother::{PredictRecord, SmoothedEstimate, Smoother};
 pub use ukf::{CholeskyRepair, SigmaPoints, SigmaWeights, Ukf, UkfConfig};
@@ -51,14 +56,25 @@ pub trait Filter<const N: usize, const D: usize, const U: usize> {
         self.predict(u, t - now)
     }
 
-    /// Fuses measurement `z` of `model` at the current time.
+    /// Fuses measurement `z` of `model` at the current time, gated by the filter's own
+    /// policy ([`KalmanConfig::gate_probability`]).
     ///
     /// A measurement rejected by the gate returns `Ok` with `accepted = false` and leaves the
     /// filter unchanged; so does any error.
-    fn update<H, const M: usize>(
+    fn update<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>
+    where
+        H: MeasurementModel<N, M>,
+    {
+        self.update_gated(model, z, Gate::Filter)
+    }
+
+    /// [`Filter::update`] with the gate given for this measurement (a sensor with its own
+    /// gate probability, a pseudo-measurement never gated).
+    fn update_gated<H, const M: usize>(
         &mut self,
         model: &H,
         z: &SVector<f64, M>,
+        gate: Gate,
     ) -> Result<Innovation<M>>
     where
         H: MeasurementModel<N, M>;
@@ -69,6 +85,36 @@ pub trait Filter<const N: usize, const D: usize, const U: usize> {
     /// The estimate's covariance in the tangent space of the model's state space, so that
     /// every engine reports in the same coordinates.
     fn covariance(&self) -> SMatrix<f64, D, D>;
+}
+
+/// Which χ² gate a measurement update applies.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Gate {
+    /// The filter's own policy ([`KalmanConfig::gate_probability`]).
+    #[default]
+    Filter,
+    /// None: every measurement is fused.
+    Off,
+    /// Reject when the NIS exceeds this threshold (e.g. [`Gate::probability`]'s).
+    Nis(f64),
+}
+
+impl Gate {
+    /// The gate at the χ²(`m`) quantile of `probability` (e.g. 0.9999 for a 4-σ-like gate
+    /// on a 3-vector).
+    ///
+    /// Errors: [`FilterError::InvalidConfig`] unless `0 < probability < 1` and `m > 0`.
+    pub fn probability(probability: f64, m: usize) -> Result<Gate> {
+        if !(probability > 0.0 && probability < 1.0) || m == 0 {
+            return Err(FilterError::InvalidConfig {
+                what: format!(
+                    "gate probability {probability} must be in (0, 1) for a measurement of size {m} > 0"
+                ),
+            });
+        }
+        Ok(Gate::Nis(crate::stats::chi2_quantile(probability, m)))
+    }
 }
 
 /// The record of one measurement update.
@@ -172,6 +218,19 @@ impl<const U: usize, const D: usize> ProcessNoise<U, D> {
             additive_density: None,
             per_step: Some(q),
         }
+    }
+
+    /// The same noise plus a continuous-time density `Q_c` in the tangent space
+    /// (`Q += Q_c ΔT`): e.g. input noise from the gyro plus a gyro-bias random walk.
+    pub fn with_additive_density(mut self, density: SMatrix<f64, D, D>) -> Self {
+        self.additive_density = Some(density);
+        self
+    }
+
+    /// The same noise plus a fixed `Q` added at every predict, in the tangent space.
+    pub fn with_per_step(mut self, q: SMatrix<f64, D, D>) -> Self {
+        self.per_step = Some(q);
+        self
     }
 
     /// The same noise with another input scaling.

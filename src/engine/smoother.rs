@@ -55,8 +55,15 @@ pub trait Smoother<const N: usize, const D: usize> {
     /// The fixed-interval smoothed estimates at the start of every recorded predict step
     /// and at the current time, oldest first.
     ///
+    /// The estimates are projected onto the manifold as the filter's are (unless its
+    /// normalisation is `Never`). A filter that predicts to measurement stamps between its
+    /// input samples also reports those split points; [`crate::run::smooth`] returns the
+    /// estimates on a run's own grid.
+    ///
     /// Errors: [`FilterError::NotPositiveDefinite`] when a predicted covariance cannot be
-    /// inverted; [`FilterError::InvalidConfig`] when nothing was recorded.
+    /// factored, [`FilterError::IllConditioned`] when it can but is numerically singular
+    /// (an ambient `P₀` singular along a quaternion's norm, say: its gains would be
+    /// garbage); [`FilterError::InvalidConfig`] when nothing was recorded.
     fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>>;
 }
 
@@ -85,6 +92,7 @@ where
         let chol = pp.cholesky().ok_or(FilterError::NotPositiveDefinite {
             which: "predicted covariance (smoother)",
         })?;
+        check_conditioning(&pp, chol.l_dirty(), rec.t1)?;
         let gain: SMatrix<f64, K, K> = chol.solve(&rec.cross.transpose()).transpose();
         let dx = gain * chart.minus(xs_next, &rec.x_predicted);
         let x = chart.plus(&rec.x_filtered, &dx);
@@ -93,4 +101,35 @@ where
     }
     out.reverse();
     Ok(out)
+}
+
+/// The smallest ratio [`check_conditioning`] accepts: a predicted covariance one of whose
+/// variables is fixed by the others to within `1e-10` of its variance (a correlation of
+/// `1 − 5e-11`) has a condition number beyond ~`1e10` in its own units, where the gain's
+/// `P_p⁻¹` turns the covariance's round-off (`~1e-16` relative) into `~1e-6` relative
+/// errors, and along a direction round-off alone keeps alive into arbitrary ones.
+pub(crate) const MIN_CONDITIONAL_VARIANCE_RATIO: f64 = 1e-10;
+
+/// Refuses a predicted covariance that is numerically singular in the scale-free sense:
+/// with `P = L Lᵀ`, `L_ii² / P_ii` is the fraction of variable `i`'s variance left given
+/// the variables before it (`1 − R²` of their regression), so its minimum is the
+/// correlation matrix's smallest pivot — independent of the variables' units (metres
+/// beside radians), unlike the condition number of `P` itself.
+pub(crate) fn check_conditioning<const K: usize>(
+    p: &SMatrix<f64, K, K>,
+    l: &SMatrix<f64, K, K>,
+    t: f64,
+) -> Result<()> {
+    let ratio = (0..K)
+        .map(|i| l[(i, i)] * l[(i, i)] / p[(i, i)])
+        .fold(f64::INFINITY, f64::min);
+    if ratio < MIN_CONDITIONAL_VARIANCE_RATIO || ratio.is_nan() {
+        return Err(FilterError::IllConditioned {
+            which: "predicted covariance (smoother)",
+            t,
+            ratio,
+            threshold: MIN_CONDITIONAL_VARIANCE_RATIO,
+        });
+    }
+    Ok(())
 }

@@ -14,7 +14,9 @@ use serde::{Deserialize, Serialize};
 
 use super::linearize::{input_jacobian_in_chart, process_noise};
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
-use super::{CovarianceUpdate, Filter, Innovation, KalmanConfig, Normalization, ProcessNoise};
+use super::{
+    CovarianceUpdate, Filter, Gate, Innovation, KalmanConfig, Normalization, ProcessNoise,
+};
 use crate::autodiff::jacobian;
 use crate::backend::{symmetrize, vectorized, Backend, NalgebraFixed};
 use crate::dual::Dual;
@@ -529,12 +531,17 @@ where
         Ok(())
     }
 
-    fn update<H, const M: usize>(&mut self, model: &H, z: &SVector<f64, M>) -> Result<Innovation<M>>
+    fn update_gated<H, const M: usize>(
+        &mut self,
+        model: &H,
+        z: &SVector<f64, M>,
+        gate: Gate,
+    ) -> Result<Innovation<M>>
     where
         H: MeasurementModel<N, M>,
     {
         check_finite("measurement z", z.as_slice())?;
-        let r = model.noise();
+        let r = model.noise_at(&self.x, self.t);
         check_finite("measurement noise R", r.as_slice())?;
         let (x0, p0) = (self.x, self.p);
         let (factor, repaired) = self.draw(&x0, &p0)?;
@@ -545,7 +552,11 @@ where
         // Predicted measurements, averaged through the residual (angle-safe).
         let z_ref = model.measure(&x0);
         check_finite("predicted measurement", z_ref.as_slice())?;
-        let gate = self.gate_threshold(M);
+        let gate = match gate {
+            Gate::Filter => self.gate_threshold(M),
+            Gate::Off => None,
+            Gate::Nis(threshold) => Some(threshold),
+        };
         let (zs, zdev, linear_misfit) = self.measurements.get::<M>(self.points.len());
         let mut zbar_offset = SVector::<f64, M>::zeros();
         for ((pt, wm), zi) in self.points.iter().zip(&w.mean).zip(zs.iter_mut()) {
@@ -696,7 +707,12 @@ where
         let history = self.history.as_deref().unwrap_or(&[]);
         Ok(rts(&self.space, history, (self.t, self.x, self.p))?
             .into_iter()
-            .map(|(t, x, p)| SmoothedEstimate { t, x, p })
+            .map(|(t, mut x, p)| {
+                if self.config.kalman.normalization != Normalization::Never {
+                    self.space.normalize(&mut x);
+                }
+                SmoothedEstimate { t, x, p }
+            })
             .collect())
     }
 }

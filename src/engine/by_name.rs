@@ -1,0 +1,418 @@
+//! Engines chosen by name at run time, for any model: [`EngineKind`] (what a CLI flag or a
+//! TOML value names), [`Engine`] (one type that is any engine, implementing [`Filter`] and
+//! [`Smoother`]) and [`FilterBuilder`] (one initial state, covariance and noise for every
+//! engine, so that swapping the engine is one value).
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use super::smoother::{SmoothedEstimate, Smoother};
+use super::ukf::{CholeskyRepair, SigmaPoints, Ukf, UkfConfig};
+use super::{Ekf, Eskf, Filter, Gate, Innovation, KalmanConfig, ProcessNoise};
+use crate::backend::{Backend, NalgebraFixed};
+use crate::error::{FilterError, Result};
+use crate::manifold::{chart_jacobian, Euclidean, StateSpace};
+use crate::model::{MeasurementModel, Propagator};
+
+/// The engines [`Engine`] can be: the value a configuration names.
+///
+/// Parses from (and serialises to) its lower-case name: `"ekf"`, `"eskf"`, `"ukf"`.
+///
+/// ```
+/// use fusekit::EngineKind;
+/// let kind: EngineKind = "eskf".parse().unwrap();
+/// assert_eq!(kind, EngineKind::Eskf);
+/// assert_eq!(kind.name(), "eskf");
+/// assert!("kalman".parse::<EngineKind>().unwrap_err().contains("ekf, eskf, ukf"));
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EngineKind {
+    /// The extended Kalman filter on the ambient state ([`Ekf`]).
+    #[default]
+    Ekf,
+    /// The error-state EKF in the tangent space ([`Eskf`]).
+    Eskf,
+    /// The unscented Kalman filter on the manifold ([`Ukf`]).
+    Ukf,
+}
+
+impl EngineKind {
+    /// Every engine, in the order of their names in [`EngineKind::NAMES`].
+    pub const ALL: [EngineKind; 3] = [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf];
+
+    /// The names a configuration may use, comma-separated (for error messages and help).
+    pub const NAMES: &'static str = "ekf, eskf, ukf";
+
+    /// The engine's name, as parsed.
+    pub fn name(self) -> &'static str {
+        match self {
+            EngineKind::Ekf => "ekf",
+            EngineKind::Eskf => "eskf",
+            EngineKind::Ukf => "ukf",
+        }
+    }
+
+    /// The name of its fixed-interval smoother: "URTS" (unscented RTS) for the UKF, "RTS"
+    /// for the Kalman engines.
+    pub fn smoother_name(self) -> &'static str {
+        match self {
+            EngineKind::Ukf => "URTS",
+            _ => "RTS",
+        }
+    }
+}
+
+impl std::fmt::Display for EngineKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for EngineKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        EngineKind::ALL
+            .into_iter()
+            .find(|k| k.name().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| {
+                format!(
+                    "unknown engine {s:?}: expected one of {}",
+                    EngineKind::NAMES
+                )
+            })
+    }
+}
+
+/// Any engine on one model, chosen at run time: the enum of the three, forwarding
+/// [`Filter`] and [`Smoother`] to the one it holds. Build it with [`FilterBuilder`].
+///
+/// A `match` per call costs nothing measurable beside a step (a few ns against µs); every
+/// variant holds its matrices inline, so no call chases a pointer.
+// Every variant holds a few kB of fixed-size matrices; boxing would only add a pointer
+// chase to each step.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+pub enum Engine<P, Sp, const N: usize, const D: usize, const U: usize, B = NalgebraFixed> {
+    /// Additive EKF.
+    Ekf(Ekf<P, Sp, N, D, U, B>),
+    /// Error-state EKF.
+    Eskf(Eskf<P, Sp, N, D, U, B>),
+    /// Unscented Kalman filter.
+    Ukf(Ukf<P, Sp, N, D, U, B>),
+}
+
+/// Calls `$body` with `$f` bound to the engine inside an [`Engine`].
+macro_rules! each_engine {
+    ($engine:expr, $f:ident => $body:expr) => {
+        match $engine {
+            Engine::Ekf($f) => $body,
+            Engine::Eskf($f) => $body,
+            Engine::Ukf($f) => $body,
+        }
+    };
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Engine<P, Sp, N, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    B: Backend,
+{
+    /// Which engine this is.
+    pub fn kind(&self) -> EngineKind {
+        match self {
+            Engine::Ekf(_) => EngineKind::Ekf,
+            Engine::Eskf(_) => EngineKind::Eskf,
+            Engine::Ukf(_) => EngineKind::Ukf,
+        }
+    }
+
+    /// The same engine with its covariance algebra on another [`Backend`].
+    pub fn with_backend<B2: Backend>(self, backend: B2) -> Engine<P, Sp, N, D, U, B2> {
+        match self {
+            Engine::Ekf(f) => Engine::Ekf(f.with_backend(backend)),
+            Engine::Eskf(f) => Engine::Eskf(f.with_backend(backend)),
+            Engine::Ukf(f) => Engine::Ukf(f.with_backend(backend)),
+        }
+    }
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Filter<N, D, U>
+    for Engine<P, Sp, N, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    B: Backend,
+{
+    #[inline]
+    fn time(&self) -> f64 {
+        each_engine!(self, f => f.time())
+    }
+
+    #[inline]
+    fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
+        each_engine!(self, f => f.predict(u, dt))
+    }
+
+    #[inline]
+    fn update_gated<H, const M: usize>(
+        &mut self,
+        model: &H,
+        z: &SVector<f64, M>,
+        gate: Gate,
+    ) -> Result<Innovation<M>>
+    where
+        H: MeasurementModel<N, M>,
+    {
+        each_engine!(self, f => f.update_gated(model, z, gate))
+    }
+
+    #[inline]
+    fn estimate(&self) -> SVector<f64, N> {
+        each_engine!(self, f => f.estimate())
+    }
+
+    #[inline]
+    fn covariance(&self) -> SMatrix<f64, D, D> {
+        each_engine!(self, f => f.covariance())
+    }
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Smoother<N, D>
+    for Engine<P, Sp, N, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    B: Backend,
+{
+    fn record_history(&mut self, on: bool) {
+        each_engine!(self, f => f.record_history(on))
+    }
+
+    fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {
+        each_engine!(self, f => f.smooth())
+    }
+}
+
+/// The initial covariance a [`FilterBuilder`] hands every engine.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum InitialCovariance<const N: usize, const D: usize> {
+    /// In the model's tangent space (`D×D`): what every engine takes. The additive EKF
+    /// carries it in ambient coordinates by [`crate::manifold::ambient_covariance`].
+    Tangent(SMatrix<f64, D, D>),
+    /// In the ambient coordinates (`N×N`), as a reference states it per ambient component:
+    /// the additive EKF takes it as is, the tangent engines read it as `J P Jᵀ` with
+    /// `J = ∂(x ⊟ x̂₀)/∂x` at the initial estimate.
+    Ambient(SMatrix<f64, N, N>),
+}
+
+/// Builds any engine from one description: the model, its state space, the initial
+/// estimate and covariance, the process noise, the start time and the numerical policy.
+/// Every engine built from one builder starts from the same `P₀`, so comparing engines is
+/// changing one value.
+///
+/// ```
+/// use fusekit::{Continuous, EngineKind, Euclidean, Filter, FilterBuilder, ProcessModel, ProcessNoise, Scalar};
+/// use nalgebra::{SMatrix, SVector};
+///
+/// struct Decay;
+/// impl ProcessModel<1, 1> for Decay {
+///     fn derivative<S: Scalar>(&self, x: &SVector<S, 1>, u: &SVector<S, 1>, _t: f64) -> SVector<S, 1> {
+///         SVector::<S, 1>::new(-x[0] + u[0])
+///     }
+/// }
+///
+/// let builder = FilterBuilder::new(Continuous::new(Decay), Euclidean)
+///     .initial(SVector::<f64, 1>::new(1.0), SMatrix::<f64, 1, 1>::new(0.5))
+///     .noise(ProcessNoise::from_inputs(SMatrix::<f64, 1, 1>::new(0.01)));
+/// for name in ["ekf", "eskf", "ukf"] {
+///     let kind: EngineKind = name.parse().unwrap();
+///     let mut filter = builder.build(kind).unwrap();
+///     filter.predict(&SVector::<f64, 1>::new(0.0), 0.1).unwrap();
+///     assert!((filter.estimate()[0] - (-0.1f64).exp()).abs() < 1e-5);
+/// }
+/// ```
+#[derive(Debug, Clone)]
+pub struct FilterBuilder<P, Sp, const N: usize, const D: usize, const U: usize> {
+    propagator: P,
+    space: Sp,
+    x0: Option<SVector<f64, N>>,
+    p0: Option<InitialCovariance<N, D>>,
+    noise: Option<ProcessNoise<U, D>>,
+    t0: f64,
+    kalman: KalmanConfig,
+    sigma_points: SigmaPoints,
+    repair: CholeskyRepair,
+    record_history: bool,
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize> FilterBuilder<P, Sp, N, D, U>
+where
+    P: Propagator<N, U> + Clone,
+    Sp: StateSpace<N, D> + Clone,
+{
+    /// A builder for `propagator` on `space`, starting at `t = 0` with the default policy
+    /// ([`KalmanConfig::default`], Merwe sigma points, jitter repair), no smoothing record.
+    /// The initial estimate and the process noise must be set before building.
+    pub fn new(propagator: P, space: Sp) -> Self {
+        Self {
+            propagator,
+            space,
+            x0: None,
+            p0: None,
+            noise: None,
+            t0: 0.0,
+            kalman: KalmanConfig::default(),
+            sigma_points: SigmaPoints::default(),
+            repair: CholeskyRepair::default(),
+            record_history: false,
+        }
+    }
+
+    /// The initial estimate `x̂₀` and its covariance in the tangent space (`D×D`).
+    pub fn initial(mut self, x0: SVector<f64, N>, p0: SMatrix<f64, D, D>) -> Self {
+        self.x0 = Some(x0);
+        self.p0 = Some(InitialCovariance::Tangent(p0));
+        self
+    }
+
+    /// The initial estimate and an ambient covariance (`N×N`; see
+    /// [`InitialCovariance::Ambient`]).
+    pub fn initial_ambient(mut self, x0: SVector<f64, N>, p0: SMatrix<f64, N, N>) -> Self {
+        self.x0 = Some(x0);
+        self.p0 = Some(InitialCovariance::Ambient(p0));
+        self
+    }
+
+    /// The process noise.
+    pub fn noise(mut self, noise: ProcessNoise<U, D>) -> Self {
+        self.noise = Some(noise);
+        self
+    }
+
+    /// The start time (s).
+    pub fn at(mut self, t0: f64) -> Self {
+        self.t0 = t0;
+        self
+    }
+
+    /// The numerical policy (gate, update form, normalisation, reset), for every engine.
+    pub fn config(mut self, config: KalmanConfig) -> Self {
+        self.kalman = config;
+        self
+    }
+
+    /// The UKF's sigma-point rule.
+    pub fn sigma_points(mut self, rule: SigmaPoints) -> Self {
+        self.sigma_points = rule;
+        self
+    }
+
+    /// The UKF's Cholesky repair policy.
+    pub fn repair(mut self, repair: CholeskyRepair) -> Self {
+        self.repair = repair;
+        self
+    }
+
+    /// Whether the engine records what its smoother needs ([`Smoother::record_history`]).
+    pub fn smoothing(mut self, on: bool) -> Self {
+        self.record_history = on;
+        self
+    }
+
+    /// The initial time of the filters it builds.
+    pub fn start_time(&self) -> f64 {
+        self.t0
+    }
+
+    fn parts(
+        &self,
+    ) -> Result<(
+        SVector<f64, N>,
+        &InitialCovariance<N, D>,
+        ProcessNoise<U, D>,
+    )> {
+        let missing = |what: &str| FilterError::InvalidConfig {
+            what: format!("FilterBuilder: no {what} was given"),
+        };
+        let x0 = self.x0.ok_or_else(|| missing("initial estimate"))?;
+        let p0 = self
+            .p0
+            .as_ref()
+            .ok_or_else(|| missing("initial covariance"))?;
+        let noise = self.noise.clone().ok_or_else(|| missing("process noise"))?;
+        Ok((x0, p0, noise))
+    }
+
+    fn tangent_p0(
+        &self,
+        x0: &SVector<f64, N>,
+        p0: &InitialCovariance<N, D>,
+    ) -> Result<SMatrix<f64, D, D>> {
+        Ok(match p0 {
+            InitialCovariance::Tangent(p) => *p,
+            InitialCovariance::Ambient(p) => {
+                crate::error::check_finite("initial covariance", p.as_slice())?;
+                crate::error::check_finite("initial state", x0.as_slice())?;
+                let j: SMatrix<f64, D, N> = chart_jacobian(&Euclidean, &self.space, x0);
+                j * p * j.transpose()
+            }
+        })
+    }
+
+    /// The additive EKF.
+    pub fn ekf(&self) -> Result<Ekf<P, Sp, N, D, U>> {
+        let (x0, p0, noise) = self.parts()?;
+        let (prop, space) = (self.propagator.clone(), self.space.clone());
+        let mut f = match p0 {
+            InitialCovariance::Tangent(p) => Ekf::ekf(prop, space, x0, *p, noise, self.t0)?,
+            InitialCovariance::Ambient(p) => Ekf::ekf_ambient(prop, space, x0, *p, noise, self.t0)?,
+        }
+        .with_config(self.kalman)?;
+        f.record_history(self.record_history);
+        Ok(f)
+    }
+
+    /// The error-state EKF.
+    pub fn eskf(&self) -> Result<Eskf<P, Sp, N, D, U>> {
+        let (x0, p0, noise) = self.parts()?;
+        let p0 = self.tangent_p0(&x0, p0)?;
+        let (prop, space) = (self.propagator.clone(), self.space.clone());
+        let mut f = Eskf::eskf(prop, space, x0, p0, noise, self.t0)?.with_config(self.kalman)?;
+        f.record_history(self.record_history);
+        Ok(f)
+    }
+
+    /// The unscented Kalman filter.
+    pub fn ukf(&self) -> Result<Ukf<P, Sp, N, D, U>> {
+        let (x0, p0, noise) = self.parts()?;
+        let p0 = self.tangent_p0(&x0, p0)?;
+        let (prop, space) = (self.propagator.clone(), self.space.clone());
+        let mut f = Ukf::new(prop, space, x0, p0, noise, self.t0)?.with_config(UkfConfig {
+            sigma_points: self.sigma_points,
+            repair: self.repair,
+            kalman: self.kalman,
+        })?;
+        f.record_history(self.record_history);
+        Ok(f)
+    }
+
+    /// The engine named by `kind`.
+    pub fn build(&self, kind: EngineKind) -> Result<Engine<P, Sp, N, D, U>> {
+        Ok(match kind {
+            EngineKind::Ekf => Engine::Ekf(self.ekf()?),
+            EngineKind::Eskf => Engine::Eskf(self.eskf()?),
+            EngineKind::Ukf => Engine::Ukf(self.ukf()?),
+        })
+    }
+
+    /// [`FilterBuilder::build`] from an engine's name (`"ekf"`, `"eskf"`, `"ukf"`).
+    pub fn build_named(&self, name: &str) -> Result<Engine<P, Sp, N, D, U>> {
+        let kind = name
+            .parse()
+            .map_err(|what| FilterError::InvalidConfig { what })?;
+        self.build(kind)
+    }
+}
