@@ -18,11 +18,12 @@ use std::time::Instant;
 use clap::{Parser, ValueEnum};
 use fusekit::engine::SigmaPoints;
 use fusekit::montecarlo::{MonteCarlo, ProgressObserver};
+use fusekit::EngineKind;
 use fusekit_models::campaign::{campaign_table, run_campaign};
 use fusekit_models::io;
+use fusekit_models::rd08::{InitialError, QVariant, Scenario};
 use fusekit_models::report::{comparison_table, write_comparison};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{EngineKind, InitialError, QVariant, Scenario};
 use fusekit_models::sensors::BiasModel;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -278,7 +279,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-fn pad_words(scenario: &Scenario, report: Option<&fusekit_models::pad::PadReport>) -> String {
+fn pad_words(scenario: &Scenario, report: Option<&fusekit_models::rd08::pad::PadReport>) -> String {
     let pad = &scenario.pad;
     if pad.duration_s > 0.0 {
         let epochs = report.map_or(String::new(), |r| {

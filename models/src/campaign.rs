@@ -22,10 +22,11 @@ use fusekit::montecarlo::{
 use serde::Serialize;
 
 use crate::ins::{NE, NZ};
-use crate::metrics::RunMetrics;
+use crate::rd08::metrics::RunMetrics;
+use crate::rd08::{CaseError, Scenario};
 use crate::report::markdown_table;
 use crate::rocket::Trajectory;
-use crate::scenario::{CaseError, EngineKind, Scenario};
+use fusekit::EngineKind;
 
 /// What one run of the campaign keeps of one row.
 #[derive(Debug, Clone)]

@@ -40,8 +40,8 @@ use nalgebra::{Vector3, Vector4};
 
 use crate::earth::{earth_rate_ned, transport_rate_ned};
 use crate::ins::{NE, NX, NZ};
+use crate::rd08::Estimate;
 use crate::rocket::TruthSample;
-use crate::scenario::Estimate;
 use crate::sensors::{GpsFix, ImuSample};
 
 /// A log that could not be written or read: which file and why.

@@ -8,10 +8,10 @@ use nalgebra::SVector;
 use crate::earth::radii;
 use crate::ins::{quaternion, NX};
 use crate::io::{write_estimates, write_innovations, write_text, IoError};
-use crate::metrics::{state_error, RunMetrics, StateError};
 use crate::plots::{stacked_plot, Panel, PlotError, Series};
+use crate::rd08::metrics::{state_error, RunMetrics, StateError};
+use crate::rd08::{Estimate, FilterRun, NamedRun, Rd08Case, UNAIDED_LABEL};
 use crate::rocket::TruthSample;
-use crate::scenario::{Estimate, FilterRun, NamedRun, Rd08Case, UNAIDED_LABEL};
 
 /// A report that could not be written.
 #[derive(Debug, thiserror::Error)]

@@ -27,7 +27,8 @@
 //!   [`Timing`] is one observer: the wall time spent in predicts and updates.
 //!
 //! Smoothing: build the filter recording its history ([`crate::FilterBuilder::smoothing`]),
-//! run it, then [`smooth`] returns the smoothed estimates on the record's grid.
+//! run it, then [`smooth`] returns the smoothed estimates on the record's grid
+//! (`smooth(&filter, &record.estimates, tolerance)`).
 //!
 //! ```
 //! use fusekit::run::{run, InputStream, RunConfig, Stream};
@@ -588,26 +589,27 @@ fn stopped_at<const N: usize, const D: usize>(
     }
 }
 
-/// The smoothed estimates of the run `filter` recorded, at the times of `record`'s
-/// estimates (a smoother also reports the split points of the predicts to measurement
-/// stamps between grid times; those are left out). `filter` must have recorded its
-/// history ([`Smoother::record_history`]) from the run's start.
+/// The smoothed estimates of the run `filter` recorded, at the times of `grid` (a run's
+/// recorded estimates, [`RunRecord::estimates`]): a smoother also reports the split
+/// points of the predicts to measurement stamps between grid times, which are left out.
+/// `filter` must have recorded its history ([`Smoother::record_history`]) from the run's
+/// start.
 ///
 /// Errors: the smoother's own ([`FilterError::IllConditioned`], …), and
-/// [`FilterError::InvalidConfig`] when a recorded time has no smoothed estimate (the
-/// history was started after the run).
+/// [`FilterError::InvalidConfig`] when a grid time has no smoothed estimate (the history
+/// was started after the run).
 pub fn smooth<F, const N: usize, const D: usize>(
     filter: &F,
-    record: &RunRecord<N, D>,
+    grid: &[Estimate<N, D>],
     time_tolerance: f64,
 ) -> Result<Vec<Estimate<N, D>>, FilterError>
 where
     F: Smoother<N, D>,
 {
     let smoothed = filter.smooth()?;
-    let mut out = Vec::with_capacity(record.estimates.len());
+    let mut out = Vec::with_capacity(grid.len());
     let mut k = 0;
-    for e in &record.estimates {
+    for e in grid {
         while k < smoothed.len() && smoothed[k].t < e.t - time_tolerance {
             k += 1;
         }

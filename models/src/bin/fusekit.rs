@@ -15,15 +15,15 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use clap::{Args, Parser, Subcommand};
+use fusekit::run::RunObserver;
+use fusekit::EngineKind;
 use fusekit::Filter;
 use fusekit_models::ins::NX;
 use fusekit_models::io::{self, ReadOptions};
-use fusekit_models::pad::{align, pad_truth, Survey};
+use fusekit_models::rd08::pad::{pad_truth, Survey};
+use fusekit_models::rd08::{fly_filter, FlightData, FlightObserver, Rd08Case, Scenario};
 use fusekit_models::report::{comparison_table, write_comparison, write_run};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{
-    run_filter_observed, smooth_run, EngineKind, Rd08Case, RunObserver, Scenario,
-};
 use fusekit_models::sensors::simulate_sensors;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::SVector;
@@ -228,7 +228,7 @@ impl Progress {
     }
 }
 
-impl RunObserver for Progress {
+impl FlightObserver for Progress {
     fn started(&mut self, label: &str, t_start: f64, t_end: f64) {
         self.t0 = t_start;
         self.bar.reset();
@@ -236,7 +236,10 @@ impl RunObserver for Progress {
             .set_length((t_end - t_start).max(0.0).ceil() as u64);
         self.bar.set_message(label.to_string());
     }
-    fn step(&mut self, t: f64) {
+}
+
+impl RunObserver for Progress {
+    fn on_step(&mut self, _k: usize, t: f64) {
         self.bar.set_position((t - self.t0).max(0.0) as u64);
     }
 }
@@ -390,38 +393,32 @@ fn run(
     let (imu, gps) = logs.read()?;
     let (t0, t1) = (imu[0].t, imu[imu.len() - 1].t);
     let x0 = initial_state(initial, t0)?;
-    let mut filter = scenario.build_filter_at(scenario.initial_estimate(&x0), t0)?;
     let name = scenario.engine.name();
     let pad = &scenario.pad;
-    if pad.duration_s > 0.0 {
-        // The log's first `duration_s` are the wait on the pad, at the initial state.
-        let report = align(
-            &mut filter,
-            &imu,
-            pad,
-            &Survey::of(&x0),
-            scenario.sensors.gyro_noise_std,
-            t0 + pad.duration_s,
-        )?;
-        println!(
-            "pad alignment: {:.1} s, {} epochs, {} pseudo-measurements gated",
-            filter.time() - t0,
-            report.updates,
-            report.rejected
-        );
-    }
+    // The log's first `duration_s` are the wait on the pad, at the initial state.
+    let data = FlightData {
+        imu: &imu,
+        gps: (!no_gps).then_some(&gps[..]),
+        start: t0,
+        ignition: t0 + pad.duration_s,
+        end: t1,
+        survey: Survey::of(&x0),
+    };
     let mut progress = Progress::new();
-    progress.started(name, filter.time(), t1);
-    let gps_used = (!no_gps).then_some(&gps[..]);
-    let mut run = run_filter_observed(
-        &mut filter,
-        &imu,
-        gps_used,
-        &scenario.gps_model(),
-        t1,
+    progress.started(name, t0 + pad.duration_s, t1);
+    let (filter, run) = fly_filter(
+        &scenario,
+        scenario.initial_estimate(&x0),
+        &data,
         &mut progress,
     )?;
     drop(progress);
+    if pad.duration_s > 0.0 {
+        println!(
+            "pad alignment: {:.1} s, {} epochs, {} pseudo-measurements gated, {} GPS fixes of the wait not fused",
+            pad.duration_s, run.pad.updates, run.pad.rejected, run.gps_unused
+        );
+    }
     let p = filter.covariance();
     println!(
         "{}: {} IMU steps over {:.2} s, {} GPS fixes fused, {} gated; final 1σ position N/E/D {:.2e} rad / {:.2e} rad / {:.2} m; filter time {:.2} s",
@@ -437,7 +434,6 @@ fn run(
     );
     let mut files = write_run(common.out_dir()?, name, &run)?;
     if scenario.smoother {
-        smooth_run(&filter, &mut run)?;
         if let Some(smoothed) = run.smoothed_run() {
             println!("smoothed in {:.2} s", run.smooth_time_s);
             files.extend(write_run(

@@ -10,7 +10,7 @@ use serde::Serialize;
 use crate::ins::{
     position_error_ned, quaternion, InsSpace, ACCEL_BIAS, GYRO_BIAS, NE, NX, POS, VEL,
 };
-use crate::scenario::{Estimate, FilterRun};
+use crate::rd08::record::{Estimate, FilterRun};
 
 /// Estimate-minus-truth errors at one time, in engineering units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

@@ -20,7 +20,8 @@
 //! rocket points 85° up, so body x is nearly the local vertical.
 
 use fusekit::manifold::{quat_conj, quat_exp, quat_log, quat_mul};
-use fusekit::{Filter, FilterError, MeasurementModel, Scalar};
+use fusekit::run::{run, MeasurementSource, Recording, RunConfig, RunError, Stream};
+use fusekit::{Filter, MeasurementModel, Scalar};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -29,8 +30,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::earth::{dcm_body_to_ned, earth_rate_ned, normal_gravity, radii};
 use crate::ins::{quaternion, Gps, GYRO_BIAS, NE, NU, NX, POS};
+use crate::rd08::imu::imu_inputs;
 use crate::rocket::TruthSample;
-use crate::scenario::{imu_input, imu_intervals};
 use crate::sensors::ImuSample;
 
 /// The longest pad wait accepted (s): one hour, so that the simulated IMU log stays in
@@ -257,10 +258,12 @@ pub struct PadReport {
     pub rejected: usize,
 }
 
-/// Runs `filter` through the IMU samples up to `t_ignition`: fuses the `survey` once at
-/// the start (position and rail attitude, if their σ is set), then zero velocity and (if
-/// configured) zero rate with the gyro σs `gyro_sigma` at the configured rate. Leaves the
-/// filter at `t_ignition`.
+/// Runs `filter` through the IMU samples up to `t_ignition` — through the framework's
+/// runner, with the pad's pseudo-measurements as its streams: the `survey` fused once at
+/// the start (position, then rail attitude, if their σ is set), then zero velocity and (if
+/// configured) zero rate, with the gyro σs `gyro_sigma`, at the first IMU time of each
+/// epoch of the configured rate. Leaves the filter at the last IMU time up to
+/// `t_ignition` (within 1 ns).
 pub fn align<F: Filter<NX, NE, NU>>(
     filter: &mut F,
     imu: &[ImuSample],
@@ -268,42 +271,68 @@ pub fn align<F: Filter<NX, NE, NU>>(
     survey: &Survey,
     gyro_sigma: [f64; 3],
     t_ignition: f64,
-) -> Result<PadReport, FilterError> {
-    let mut report = PadReport::default();
-    if pad.position_sigma_m > 0.0 {
-        let fix = known_position(survey.site[0], survey.site[2], pad.position_sigma_m);
-        let i = filter.update(&fix, &survey.site)?;
-        report.rejected += usize::from(!i.accepted);
+) -> Result<PadReport, RunError<NX, NE>> {
+    const TOL: f64 = 1e-9;
+    let inputs = imu_inputs(imu)?;
+    let start = filter.time();
+    // The epochs: the first IMU time at or after each multiple of the epoch interval.
+    let every = 1.0 / pad.rate_hz;
+    let mut next = start + every;
+    let (mut stamps, mut gyro) = (Vec::new(), Vec::new());
+    for s in imu
+        .iter()
+        .filter(|s| s.t > start + TOL && s.t <= t_ignition + TOL)
+    {
+        if s.t + TOL >= next {
+            next += every;
+            stamps.push(s.t);
+            gyro.push(s.gyro);
+        }
     }
-    if pad.attitude_sigma_deg > 0.0 {
-        let rail = RailAttitude {
-            q_rail: survey.q_rail,
-            sigma: pad.attitude_sigma_deg.to_radians(),
-        };
-        let i = filter.update(&rail, &Vector3::zeros())?;
-        report.rejected += usize::from(!i.accepted);
-    }
+    let until = imu
+        .iter()
+        .map(|s| s.t)
+        .take_while(|&t| t <= t_ignition + TOL)
+        .last()
+        .unwrap_or(start);
+    let position = known_position(survey.site[0], survey.site[2], pad.position_sigma_m);
+    let mut position = Stream::new("pad position", position, vec![start], vec![survey.site])?;
+    let rail = RailAttitude {
+        q_rail: survey.q_rail,
+        sigma: pad.attitude_sigma_deg.to_radians(),
+    };
+    let mut rail = Stream::new("rail attitude", rail, vec![start], vec![Vector3::zeros()])?;
     let zupt = ZeroVelocity {
         sigma: pad.zero_velocity_sigma,
     };
+    let zeros = vec![Vector3::zeros(); stamps.len()];
+    let mut zupt = Stream::new("zero velocity", zupt, stamps.clone(), zeros)?;
     let zaru = ZeroRate {
         earth_rate_ned: earth_rate_ned(survey.site[0]),
         sigma: gyro_sigma,
     };
-    let every = 1.0 / pad.rate_hz;
-    let mut next = filter.time() + every;
-    for (a, b) in imu_intervals(imu, filter.time(), t_ignition) {
-        filter.predict_to(&imu_input(a, b), b.t)?;
-        if b.t + 1e-9 >= next {
-            next += every;
-            report.updates += 1;
-            let v = filter.update(&zupt, &Vector3::zeros())?;
-            report.rejected += usize::from(!v.accepted);
-            if pad.zero_rate {
-                let w = filter.update(&zaru, &b.gyro)?;
-                report.rejected += usize::from(!w.accepted);
-            }
-        }
+    let mut zaru = Stream::new("zero rate", zaru, stamps, gyro)?;
+    let mut streams: Vec<&mut dyn MeasurementSource<F, NX, NE, NU>> = Vec::new();
+    if pad.position_sigma_m > 0.0 {
+        streams.push(&mut position);
     }
-    Ok(report)
+    if pad.attitude_sigma_deg > 0.0 {
+        streams.push(&mut rail);
+    }
+    streams.push(&mut zupt);
+    if pad.zero_rate {
+        streams.push(&mut zaru);
+    }
+    let config = RunConfig {
+        recording: Recording::Final,
+        until: Some(until),
+        time_tolerance: TOL,
+        ..RunConfig::default()
+    };
+    let record = run(filter, &inputs, &mut streams, &config, &mut ())?;
+    let zupt_epochs = zupt.innovations().len();
+    Ok(PadReport {
+        updates: zupt_epochs,
+        rejected: record.streams.iter().map(|s| s.rejected()).sum(),
+    })
 }

@@ -1,0 +1,271 @@
+//! The paper's RD-08 case as one serde configuration: Tables 1–3, R of eq. 28, Q of eq. 29
+//! in both variants, H of eq. 31, the Joseph update, and the engine that runs it.
+//!
+//! Decisions the paper leaves open, made here and configurable:
+//! - **Initial estimate**: the paper's Table 1 for velocity, position and attitude, and zero
+//!   for the sensor biases, which the filter does not know ([`InitialError::Paper`]);
+//!   [`InitialError::DrawnFromP0`] draws every state from `N(x₀, P₀)` instead.
+//! - **Initial covariance**: Table 3 states σ per ambient component (the quaternion's four
+//!   included); the additive EKF takes that `P₀` as is, the tangent engines read it as
+//!   `J P₀ Jᵀ` ([`Scenario::builder`]).
+//! - **Flight analysed**: 52 s from ignition (the paper's plots), IMU 100 Hz, GPS 10 Hz.
+//! - **Quaternion norm**: renormalised after every predict and update
+//!   ([`fusekit::Normalization::Always`]); the INS model also uses `q/|q|` in its DCM.
+//! - **Before ignition**: nothing, as in the paper (a cold start at ignition), unless
+//!   [`Scenario::pad`] asks for a static wait on the pad with zero-velocity and
+//!   known-position pseudo-measurements ([`crate::rd08::pad`]).
+
+use fusekit::engine::{CholeskyRepair, SigmaPoints};
+use fusekit::{
+    Continuous, EngineKind, FilterBuilder, FilterError, InputNoiseScaling, KalmanConfig,
+    ProcessNoise, StateSpace,
+};
+use nalgebra::{SMatrix, SVector, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::ins::{Gps, Ins, InsSpace, GYRO_BIAS, NE, NU, NX};
+use crate::rd08::pad::PadAlignment;
+use crate::sensors::SensorConfig;
+
+/// The INS with any engine, chosen at run time ([`Scenario::engine`]).
+pub type InsEngine = fusekit::Engine<Continuous<Ins>, InsSpace, NX, NE, NU>;
+
+/// Which process-noise scaling of eq. 29 to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QVariant {
+    /// `Q = C W Cᵀ ΔT²`: consistent with per-sample IMU variances (erratum 3).
+    #[default]
+    Consistent,
+    /// `Q = C W Cᵀ ΔT`: eq. 29 as printed (100× larger at 100 Hz).
+    Literal,
+}
+
+impl QVariant {
+    fn scaling(self) -> InputNoiseScaling {
+        match self {
+            QVariant::Consistent => InputNoiseScaling::DtSquared,
+            QVariant::Literal => InputNoiseScaling::Dt,
+        }
+    }
+}
+
+/// How the initial estimate is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialError {
+    /// The paper's start: velocity, position and attitude from Table 1 (the true state at
+    /// ignition), sensor biases estimated as zero (the true biases are the sensors' 5σ).
+    #[default]
+    Paper,
+    /// `x̂₀ ~ N(x₀, P₀)` for all 16 states, drawn with the scenario's seed, quaternion
+    /// renormalised: the start a consistency (NEES) study assumes. With Table 3's `P₀` this
+    /// is a harsh start (σ_λ = 0.04 rad is 255 km).
+    DrawnFromP0,
+    /// `x̂₀ = x₀`, biases included (for tests).
+    Truth,
+}
+
+/// Initial 1σ of the estimate (Table 3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct InitialSigma {
+    /// `σ_vN, σ_vE, σ_vD` (m/s).
+    pub velocity: [f64; 3],
+    /// `σ_φ, σ_λ` (rad), `σ_h` (m).
+    pub position: [f64; 3],
+    /// `σ_q0 … σ_q3`.
+    pub quaternion: [f64; 4],
+    /// Gyro-bias σ as a multiple of the nominal bias size `5σ_g` (Table 3: 1).
+    pub gyro_bias_factor: f64,
+    /// Accelerometer-bias σ as a multiple of the nominal bias size `5σ_a` (Table 3: 10).
+    pub accel_bias_factor: f64,
+}
+
+impl Default for InitialSigma {
+    fn default() -> Self {
+        Self {
+            velocity: [2.0, 5.0, 2.0],
+            position: [0.02, 0.04, 2.0],
+            quaternion: [0.2, 0.001, 0.2, 0.001],
+            gyro_bias_factor: 1.0,
+            accel_bias_factor: 10.0,
+        }
+    }
+}
+
+/// The RD-08 scenario: everything a run needs besides the vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Scenario {
+    /// Seed of the sensor noise and of the initial-estimate draw.
+    pub seed: u64,
+    /// Flight duration analysed, from ignition (s).
+    pub duration_s: f64,
+    /// The engine.
+    pub engine: EngineKind,
+    /// Process-noise variant.
+    pub q_variant: QVariant,
+    /// Numerical policy of the engine.
+    pub filter: KalmanConfig,
+    /// Initial uncertainty.
+    pub initial_sigma: InitialSigma,
+    /// How the initial estimate is chosen.
+    pub initial_error: InitialError,
+    /// Sensor models (Table 2).
+    pub sensors: SensorConfig,
+    /// The UKF's sigma-point rule (used when `engine = "ukf"`).
+    pub sigma_points: SigmaPoints,
+    /// The UKF's policy for a covariance that loses positive definiteness.
+    pub cholesky_repair: CholeskyRepair,
+    /// Also run the fixed-interval smoother (RTS; unscented RTS for the UKF) over the run.
+    /// It keeps every predict step in memory: ≈ 6.4 kB a step for the 16-state EKF, so an
+    /// hour at 100 Hz holds ≈ 2.3 GB.
+    pub smoother: bool,
+    /// The pre-launch wait on the pad (off by default: the paper's cold start).
+    pub pad: PadAlignment,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            duration_s: 52.0,
+            engine: EngineKind::Ekf,
+            q_variant: QVariant::Consistent,
+            filter: KalmanConfig::default(),
+            initial_sigma: InitialSigma::default(),
+            initial_error: InitialError::Paper,
+            sensors: SensorConfig::default(),
+            sigma_points: SigmaPoints::default(),
+            cholesky_repair: CholeskyRepair::default(),
+            smoother: false,
+            pad: PadAlignment::default(),
+        }
+    }
+}
+
+/// A scenario file that could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The TOML text does not parse or does not fit the schema.
+    #[error("scenario TOML: {0}")]
+    Toml(#[from] toml::de::Error),
+    /// A value outside its domain.
+    #[error("scenario: {0}")]
+    Invalid(String),
+}
+
+impl Scenario {
+    /// Parses a scenario from TOML; missing keys take the paper's values.
+    pub fn from_toml_str(text: &str) -> Result<Self, ScenarioError> {
+        let s: Scenario = toml::from_str(text)?;
+        if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
+            return Err(ScenarioError::Invalid(format!(
+                "duration_s = {} must be positive",
+                s.duration_s
+            )));
+        }
+        s.pad.validate().map_err(ScenarioError::Invalid)?;
+        Ok(s)
+    }
+
+    /// The GPS measurement model of the sensor configuration (R of eq. 28).
+    pub fn gps_model(&self) -> Gps {
+        Gps {
+            sigma: self.sensors.gps_noise_std,
+        }
+    }
+
+    /// The sensor configuration with the scenario's seed (one seed drives a whole run).
+    pub fn sensor_config(&self) -> SensorConfig {
+        SensorConfig {
+            seed: self.seed,
+            ..self.sensors.clone()
+        }
+    }
+
+    /// Process noise: `W_u = diag(σ_g², σ_a²)` (eq. 30) with the chosen scaling.
+    pub fn process_noise(&self) -> ProcessNoise<NU, NE> {
+        let g = self.sensors.gyro_noise_std;
+        let a = self.sensors.accel_noise_std;
+        let w = SVector::<f64, NU>::from_column_slice(&[g[0], g[1], g[2], a[0], a[1], a[2]]);
+        ProcessNoise::from_inputs(SMatrix::from_diagonal(&w.map(|s| s * s)))
+            .with_scaling(self.q_variant.scaling())
+    }
+
+    /// The initial 1σ of the 16 ambient states (Table 3).
+    pub fn initial_sigmas(&self) -> SVector<f64, NX> {
+        let s = &self.initial_sigma;
+        let k = self.sensors.bias_sigma_multiple;
+        let bg = Vector3::from(self.sensors.gyro_noise_std) * k * s.gyro_bias_factor;
+        let ba = Vector3::from(self.sensors.accel_noise_std) * k * s.accel_bias_factor;
+        let mut v = SVector::<f64, NX>::zeros();
+        v.fixed_rows_mut::<3>(0).copy_from_slice(&s.velocity);
+        v.fixed_rows_mut::<3>(3).copy_from_slice(&s.position);
+        v.fixed_rows_mut::<4>(6).copy_from_slice(&s.quaternion);
+        v.fixed_rows_mut::<3>(10).copy_from(&bg);
+        v.fixed_rows_mut::<3>(13).copy_from(&ba);
+        v
+    }
+
+    /// `P₀` of the ambient 16-state (diagonal).
+    pub fn p0_ambient(&self) -> SMatrix<f64, NX, NX> {
+        SMatrix::from_diagonal(&self.initial_sigmas().map(|s| s * s))
+    }
+
+    /// The initial estimate for true initial state `x0` (see [`InitialError`]).
+    pub fn initial_estimate(&self, x0: &SVector<f64, NX>) -> SVector<f64, NX> {
+        match self.initial_error {
+            InitialError::Truth => *x0,
+            InitialError::Paper => {
+                let mut x = *x0;
+                x.fixed_rows_mut::<6>(GYRO_BIAS).fill(0.0);
+                x
+            }
+            InitialError::DrawnFromP0 => {
+                // Its own stream, so the draw does not depend on how much noise the sensors used.
+                let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x1D1E_57A7_E000_0000);
+                let sig = self.initial_sigmas();
+                let mut x = *x0;
+                for i in 0..NX {
+                    let n: f64 = StandardNormal.sample(&mut rng);
+                    x[i] += sig[i] * n;
+                }
+                InsSpace::default().normalize(&mut x);
+                x
+            }
+        }
+    }
+
+    /// The filter description every engine of the scenario is built from: the INS
+    /// (RK4, `Φ = I + FΔT`), `x̂₀` with Table 3's ambient `P₀` (the additive EKF takes it
+    /// as is; the tangent engines read it as `J P₀ Jᵀ`, `J = ∂(x ⊟ x̂₀)/∂x`), the process
+    /// noise, the policy and the smoothing record, at time `t0`.
+    pub fn builder(
+        &self,
+        x0_hat: SVector<f64, NX>,
+        t0: f64,
+    ) -> FilterBuilder<Continuous<Ins>, InsSpace, NX, NE, NU> {
+        FilterBuilder::new(Continuous::new(Ins), InsSpace::default())
+            .initial_ambient(x0_hat, self.p0_ambient())
+            .noise(self.process_noise())
+            .at(t0)
+            .config(self.filter)
+            .sigma_points(self.sigma_points)
+            .repair(self.cholesky_repair)
+            .smoothing(self.smoother)
+    }
+
+    /// The configured engine ([`Scenario::engine`]) at `x̂₀` and time `t0`.
+    pub fn build_filter_at(
+        &self,
+        x0_hat: SVector<f64, NX>,
+        t0: f64,
+    ) -> Result<InsEngine, FilterError> {
+        self.builder(x0_hat, t0).build(self.engine)
+    }
+}

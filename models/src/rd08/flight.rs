@@ -1,0 +1,334 @@
+//! The RD-08 engine glue: one path from logs to a [`FilterRun`] — the pad alignment (if
+//! any), then the flight through the framework's runner with the GPS stream, the
+//! smoother on the run's grid — used alike by [`Scenario::run`] (a simulated case scored
+//! against its truth) and the `fusekit run` command (logs alone).
+
+use std::time::Instant;
+
+use fusekit::run::{
+    run, smooth, MeasurementSource, Recording, RunConfig, RunError, RunObserver, Stream, Timing,
+};
+use fusekit::{EngineKind, Filter, Smoother};
+use nalgebra::SVector;
+
+use crate::ins::{Gps, NE, NU, NX, NZ};
+use crate::rd08::case::{CaseError, Rd08Case};
+use crate::rd08::config::{InsEngine, Scenario};
+use crate::rd08::imu::imu_inputs;
+use crate::rd08::metrics::{run_metrics, RunMetrics};
+use crate::rd08::pad::{align, PadReport, Survey};
+use crate::rd08::record::{FilterRun, UNAIDED_LABEL};
+use crate::rocket::TruthSample;
+use crate::sensors::{GpsFix, ImuSample, SensorError};
+
+/// Stamps within 1 ns of an IMU time are that time (logs written in decimal).
+const TIME_TOLERANCE: f64 = 1e-9;
+
+/// Watches the runs of a comparison: which run starts, then the runner's hooks
+/// ([`RunObserver`]: each IMU step, for progress bars). Every method defaults to nothing.
+pub trait FlightObserver: RunObserver {
+    /// A run labelled `label` starts; it will cover `t_start..t_end` (s).
+    fn started(&mut self, _label: &str, _t_start: f64, _t_end: f64) {}
+}
+
+/// The observer that watches nothing.
+impl FlightObserver for () {}
+
+/// What a filter flies through: the logs, and where its phases begin and end.
+#[derive(Debug, Clone, Copy)]
+pub struct FlightData<'a> {
+    /// The IMU log (the held input).
+    pub imu: &'a [ImuSample],
+    /// The GPS fixes to fuse, or `None` for the unaided INS.
+    pub gps: Option<&'a [GpsFix]>,
+    /// The filter's start: the first IMU time, or the start of the pad wait (s).
+    pub start: f64,
+    /// Ignition: the end of the pad alignment (equal to `start` without one) (s).
+    pub ignition: f64,
+    /// The end of the flight analysed (s).
+    pub end: f64,
+    /// The pad's survey (used with a pad alignment only).
+    pub survey: Survey,
+}
+
+/// The GPS fix as the measurement `[φ, λ, h]`.
+pub fn gps_vector(f: &GpsFix) -> SVector<f64, NZ> {
+    SVector::<f64, NZ>::new(f.lat, f.lon, f.h)
+}
+
+/// The last IMU time at or before `t` (within the tolerance), or `None`.
+fn last_imu_time(imu: &[ImuSample], t: f64) -> Option<f64> {
+    imu.iter()
+        .map(|s| s.t)
+        .take_while(|&s| s <= t + TIME_TOLERANCE)
+        .last()
+}
+
+/// Flies `filter` through `imu` from its time to the last IMU time at or before `t_end`,
+/// fusing the GPS `fixes` with `model` through the framework's runner. Fixes must lie in
+/// that span (else [`fusekit::run::RunError::OutOfSpan`]); a fix at the filter's time is
+/// fused before the first step.
+///
+/// With [`Recording::Every`] the run records the estimates and times the filter calls
+/// ([`Timing`]); with [`Recording::Final`] it keeps the final estimate and the
+/// innovations only and reads no clock (the filtering's own cost, for benchmarks; the same
+/// bits otherwise).
+pub fn run_flight<F, O>(
+    filter: &mut F,
+    imu: &[ImuSample],
+    fixes: &[GpsFix],
+    model: &Gps,
+    t_end: f64,
+    recording: Recording,
+    observer: &mut O,
+) -> Result<FilterRun, CaseError>
+where
+    F: Filter<NX, NE, NU>,
+    O: RunObserver + ?Sized,
+{
+    let inputs = imu_inputs(imu).map_err(RunError::<NX, NE>::from)?;
+    let from = filter.time();
+    let mut gps = Stream::new(
+        "gps",
+        *model,
+        fixes.iter().map(|f| f.t).collect(),
+        fixes.iter().map(gps_vector).collect(),
+    )
+    .map_err(RunError::<NX, NE>::from)?;
+    let config = RunConfig {
+        recording,
+        until: Some(last_imu_time(imu, t_end).unwrap_or(from)),
+        time_tolerance: TIME_TOLERANCE,
+        ..RunConfig::default()
+    };
+    let mut streams: Vec<&mut dyn MeasurementSource<F, NX, NE, NU>> = vec![&mut gps];
+    let (record, timing) = match recording {
+        Recording::Final => (
+            run(filter, &inputs, &mut streams, &config, observer)?,
+            Timing::default(),
+        ),
+        Recording::Every(_) => {
+            let mut timed = (Timing::default(), observer);
+            let record = run(filter, &inputs, &mut streams, &config, &mut timed)?;
+            (record, timed.0)
+        }
+    };
+    Ok(FilterRun {
+        estimates: record.estimates,
+        innovations: gps.take_innovations(),
+        wall_time_s: timing.total_s(),
+        predict_time_s: timing.predict.as_secs_f64(),
+        update_time_s: timing.update.as_secs_f64(),
+        steps: record.steps,
+        ..FilterRun::default()
+    })
+}
+
+/// Smooths the run `filter` recorded (built with [`Scenario::smoother`] on, or told
+/// [`fusekit::Smoother::record_history`]) and stores the smoothed estimates, on the run's
+/// estimate grid, in [`FilterRun::smoothed`].
+pub fn smooth_flight<F: Smoother<NX, NE>>(
+    filter: &F,
+    run: &mut FilterRun,
+) -> Result<(), CaseError> {
+    let started = Instant::now();
+    run.smoothed = Some(smooth(filter, &run.estimates, TIME_TOLERANCE)?);
+    run.smooth_time_s = started.elapsed().as_secs_f64();
+    Ok(())
+}
+
+/// Flies `scenario`'s engine from `x̂₀` through `data`: the pad alignment when the
+/// scenario has one, then the flight with GPS (fixes from the flight phase's start on;
+/// with a pad, the fixes of the wait are left to the survey and counted in
+/// [`FilterRun::gps_unused`]), recording every IMU step; then the smoother if the scenario
+/// asks for it. Returns the filter at the end and the run.
+pub fn fly_filter(
+    scenario: &Scenario,
+    x0_hat: SVector<f64, NX>,
+    data: &FlightData,
+    observer: &mut dyn FlightObserver,
+) -> Result<(InsEngine, FilterRun), CaseError> {
+    let mut filter = scenario.build_filter_at(x0_hat, data.start)?;
+    let pad = if scenario.pad.duration_s > 0.0 {
+        align(
+            &mut filter,
+            data.imu,
+            &scenario.pad,
+            &data.survey,
+            scenario.sensors.gyro_noise_std,
+            data.ignition,
+        )?
+    } else {
+        PadReport::default()
+    };
+    let from = filter.time();
+    let fixes = data.gps.unwrap_or(&[]);
+    // Before the flight phase: the pad's fixes, when there is a pad (its position comes
+    // from the survey); without one, any such fix is out of the run's span and refused.
+    let first = if scenario.pad.duration_s > 0.0 {
+        fixes.partition_point(|f| f.t < from - TIME_TOLERANCE)
+    } else {
+        0
+    };
+    let model = scenario.gps_model();
+    let mut run = run_flight(
+        &mut filter,
+        data.imu,
+        &fixes[first..],
+        &model,
+        data.end,
+        Recording::Every(1),
+        observer,
+    )?;
+    run.pad = pad;
+    run.gps_unused = first;
+    if scenario.smoother {
+        smooth_flight(&filter, &mut run)?;
+    }
+    Ok((filter, run))
+}
+
+impl Scenario {
+    /// Runs the configured engine on `case`, with GPS or unaided, from the scenario's
+    /// initial estimate (at the first truth time, or `pad.duration_s` earlier for a pad
+    /// alignment), and scores it against the truth. With [`Scenario::smoother`] the run
+    /// also carries the smoothed estimates ([`FilterRun::smoothed`]).
+    pub fn run(
+        &self,
+        case: &Rd08Case,
+        with_gps: bool,
+    ) -> Result<(FilterRun, RunMetrics), CaseError> {
+        self.run_observed(case, with_gps, &mut ())
+    }
+
+    /// [`Scenario::run`], reporting progress to `observer`.
+    pub fn run_observed(
+        &self,
+        case: &Rd08Case,
+        with_gps: bool,
+        observer: &mut dyn FlightObserver,
+    ) -> Result<(FilterRun, RunMetrics), CaseError> {
+        let (Some(first), Some(last), Some(x0)) = (
+            case.flight.samples.first(),
+            case.flight.samples.last(),
+            case.truth.first(),
+        ) else {
+            return Err(CaseError::Sensors(SensorError::EmptyTruth));
+        };
+        let mut start = first.t;
+        if self.pad.duration_s > 0.0 {
+            if first.v_ned.norm() > 0.01 {
+                return Err(CaseError::NotAtRest {
+                    t: first.t,
+                    speed: first.v_ned.norm(),
+                });
+            }
+            // The wait must be in the log, to within one IMU interval.
+            let needed = first.t - self.pad.duration_s;
+            let interval = 1.0 / self.sensors.imu_rate_hz;
+            let found = case.log.imu.iter().find(|s| s.t >= needed - 1e-9);
+            let Some(found) = found.filter(|s| s.t <= needed + interval + 1e-9) else {
+                return Err(CaseError::NoPadData {
+                    wait: self.pad.duration_s,
+                    needed,
+                    first: case.log.imu.first().map_or(f64::NAN, |s| s.t),
+                });
+            };
+            start = found.t;
+        }
+        let data = FlightData {
+            imu: &case.log.imu,
+            gps: with_gps.then_some(&case.log.gps[..]),
+            start,
+            ignition: first.t,
+            end: last.t,
+            survey: Survey::draw(x0, &self.pad, self.seed),
+        };
+        let (_, run) = fly_filter(self, self.initial_estimate(x0), &data, observer)?;
+        let off_grid = run
+            .estimates
+            .iter()
+            .zip(&case.flight.samples)
+            .find(|(e, s)| (e.t - s.t).abs() > 1e-6);
+        if run.estimates.len() != case.truth.len() || off_grid.is_some() {
+            return Err(CaseError::Misaligned {
+                estimates: run.estimates.len(),
+                truth: case.truth.len(),
+            });
+        }
+        let metrics = run_metrics(&run, &case.truth, case.bias_sizes());
+        Ok((run, metrics))
+    }
+
+    /// The comparison the RD-08 example and the `fusekit compare` command print: each of
+    /// `engines` with GPS (labelled e.g. "EKF + GPS"), followed by its smoothed pass
+    /// ("EKF + GPS + RTS", "UKF + GPS + URTS") when [`Scenario::smoother`] is on, then the
+    /// first engine unaided ("INS only"), all from the same initial estimate on the same
+    /// data.
+    pub fn compare(
+        &self,
+        case: &Rd08Case,
+        engines: &[EngineKind],
+        observer: &mut dyn FlightObserver,
+    ) -> Result<Vec<NamedRun>, CaseError> {
+        let mut plan: Vec<(String, EngineKind, bool)> = engines
+            .iter()
+            .map(|&e| (format!("{} + GPS", e.name().to_uppercase()), e, true))
+            .collect();
+        if let Some(&first) = engines.first() {
+            plan.push((UNAIDED_LABEL.to_string(), first, false));
+        }
+        let span = |s: Option<&TruthSample>| s.map_or(f64::NAN, |s| s.t);
+        let (t0, t1) = (
+            span(case.flight.samples.first()),
+            span(case.flight.samples.last()),
+        );
+        let mut out = Vec::with_capacity(2 * plan.len());
+        for (label, engine, with_gps) in plan {
+            observer.started(&label, t0, t1);
+            let scenario = Scenario {
+                engine,
+                smoother: self.smoother && with_gps,
+                ..self.clone()
+            };
+            let (run, metrics) = scenario.run_observed(case, with_gps, observer)?;
+            let smoothed = run.smoothed_run().map(|s| {
+                let name = engine.smoother_name();
+                let metrics = run_metrics(&s, &case.truth, case.bias_sizes());
+                NamedRun {
+                    label: format!("{label} + {name}"),
+                    run: s,
+                    metrics,
+                }
+            });
+            out.push(NamedRun {
+                label,
+                run,
+                metrics,
+            });
+            out.extend(smoothed);
+        }
+        Ok(out)
+    }
+}
+
+/// One labelled run of a comparison.
+#[derive(Debug, Clone)]
+pub struct NamedRun {
+    /// Its label (a table column, a legend entry, a file-name stem).
+    pub label: String,
+    /// What the filter produced.
+    pub run: FilterRun,
+    /// Its scores against the truth.
+    pub metrics: RunMetrics,
+}
+
+impl NamedRun {
+    /// The label as a file-name stem: "EKF + GPS" → "ekf_gps".
+    pub fn stem(&self) -> String {
+        self.label
+            .to_lowercase()
+            .replace(" + ", "_")
+            .replace(' ', "_")
+    }
+}

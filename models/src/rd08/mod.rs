@@ -1,0 +1,20 @@
+//! The paper's RD-08 case, built on the framework's pipeline: its configuration
+//! ([`config`]), the simulated or logged case ([`case`]), the IMU as held input ([`imu`]),
+//! the pre-launch pad alignment ([`pad`]), the engine glue that flies a filter through the
+//! runner ([`flight`]), what a run produced ([`record`]) and its scores ([`metrics`]).
+//!
+//! The modules depend on each other in one direction: `imu` ← `pad` ← `config` ← `case`,
+//! `record` ← `metrics`, and `flight` on all of them.
+
+pub mod case;
+pub mod config;
+pub mod flight;
+pub mod imu;
+pub mod metrics;
+pub mod pad;
+pub mod record;
+
+pub use case::{truth_states, CaseError, Rd08Case};
+pub use config::{InitialError, InitialSigma, InsEngine, QVariant, Scenario, ScenarioError};
+pub use flight::{fly_filter, run_flight, smooth_flight, FlightData, FlightObserver, NamedRun};
+pub use record::{Estimate, FilterRun, UNAIDED_LABEL};
