@@ -21,10 +21,12 @@
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
 use fusekit::engine::{CovarianceUpdate, KalmanConfig, Ukf, UkfConfig};
 use fusekit::manifold::chart_jacobian;
+use fusekit::run::Recording;
 use fusekit::{Continuous, Euclidean, Filter};
+use fusekit::{Engine, EngineKind};
 use fusekit_models::ins::{Ins, InsSpace, NE, NX};
+use fusekit_models::rd08::{run_flight, FilterRun, Rd08Case, Scenario};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{run_filter, EngineKind, FilterRun, InsFilter, Rd08Case, Scenario};
 use nalgebra::SMatrix;
 
 const TOL: f64 = 1e-9;
@@ -126,17 +128,44 @@ fn run_engine<B: Backend>(scenario: &Scenario, case: &Rd08Case, backend: B) -> F
     let gps = scenario.gps_model();
     let t_end = case.log.imu.last().unwrap().t;
     match scenario.build_filter_at(x0, t0).unwrap() {
-        InsFilter::Ekf(f) => {
+        Engine::Ekf(f) => {
             let mut f = f.with_backend(backend);
-            run_filter(&mut f, &case.log.imu, Some(&case.log.gps), &gps, t_end).unwrap()
+            run_flight(
+                &mut f,
+                &case.log.imu,
+                &case.log.gps,
+                &gps,
+                t_end,
+                Recording::Every(1),
+                &mut (),
+            )
+            .unwrap()
         }
-        InsFilter::Eskf(f) => {
+        Engine::Eskf(f) => {
             let mut f = f.with_backend(backend);
-            run_filter(&mut f, &case.log.imu, Some(&case.log.gps), &gps, t_end).unwrap()
+            run_flight(
+                &mut f,
+                &case.log.imu,
+                &case.log.gps,
+                &gps,
+                t_end,
+                Recording::Every(1),
+                &mut (),
+            )
+            .unwrap()
         }
-        InsFilter::Ukf(f) => {
+        Engine::Ukf(f) => {
             let mut f = f.with_backend(backend);
-            run_filter(&mut f, &case.log.imu, Some(&case.log.gps), &gps, t_end).unwrap()
+            run_flight(
+                &mut f,
+                &case.log.imu,
+                &case.log.gps,
+                &gps,
+                t_end,
+                Recording::Every(1),
+                &mut (),
+            )
+            .unwrap()
         }
     }
 }
@@ -186,7 +215,7 @@ fn ukf_gives_the_same_answers_on_every_backend() {
 fn backend_scratch_is_not_serialised() {
     let scenario = scenario();
     let x0 = scenario.initial_estimate(&case(&scenario).truth[0]);
-    let InsFilter::Ekf(f) = scenario.build_filter(x0).unwrap() else {
+    let Engine::Ekf(f) = scenario.build_filter_at(x0, 0.0).unwrap() else {
         unreachable!("the default engine is the EKF")
     };
     let mut f = f.with_backend(Faer::default());
@@ -233,7 +262,16 @@ fn ukf_joseph_form_does_not_amplify_round_off() {
         .unwrap()
         .with_config(config)
         .unwrap();
-        let run = run_filter(&mut f, &case.log.imu, Some(&case.log.gps), &gps, t_end).unwrap();
+        let run = run_flight(
+            &mut f,
+            &case.log.imu,
+            &case.log.gps,
+            &gps,
+            t_end,
+            Recording::Every(1),
+            &mut (),
+        )
+        .unwrap();
         run.estimates.last().unwrap().x
     };
     let change = |update| {

@@ -13,9 +13,11 @@ use std::cell::Cell;
 
 use fusekit::backend::{Backend, Faer, NalgebraFixed};
 use fusekit::Filter;
+use fusekit::{Engine, EngineKind};
 use fusekit_models::ins::{Gps, NE, NU, NX, NZ};
+use fusekit_models::rd08::imu::imu_input;
+use fusekit_models::rd08::{InsEngine, Rd08Case, Scenario};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{imu_input, EngineKind, InsFilter, Rd08Case, Scenario};
 use nalgebra::SVector;
 
 struct Counting;
@@ -65,7 +67,7 @@ fn allocations(f: impl FnOnce()) -> u64 {
 }
 
 /// 1 s of the flight (100 IMU steps, the GPS fixes in it): predict + update, as
-/// `run_filter` does but without recording.
+/// the RD-08 flight loop does but without recording.
 fn fly<F: Filter<NX, NE, NU>>(filter: &mut F, case: &Rd08Case, gps: &Gps) {
     let imu = &case.log.imu[..101];
     let mut next_fix = case.log.gps.partition_point(|f| f.t <= filter.time());
@@ -85,11 +87,11 @@ fn fly<F: Filter<NX, NE, NU>>(filter: &mut F, case: &Rd08Case, gps: &Gps) {
 /// `filter` on `backend`: one predict and one update size its scratch (the UKF's
 /// per-measurement buffers, faer's pooled workspaces); then
 /// the allocations of 1 s of flight.
-fn count_on<B: Backend>(filter: InsFilter, backend: B, case: &Rd08Case, gps: &Gps) -> u64 {
+fn count_on<B: Backend>(filter: InsEngine, backend: B, case: &Rd08Case, gps: &Gps) -> u64 {
     match filter {
-        InsFilter::Ekf(f) => warmed_count(f.with_backend(backend), case, gps),
-        InsFilter::Eskf(f) => warmed_count(f.with_backend(backend), case, gps),
-        InsFilter::Ukf(f) => warmed_count(f.with_backend(backend), case, gps),
+        Engine::Ekf(f) => warmed_count(f.with_backend(backend), case, gps),
+        Engine::Eskf(f) => warmed_count(f.with_backend(backend), case, gps),
+        Engine::Ukf(f) => warmed_count(f.with_backend(backend), case, gps),
     }
 }
 

@@ -5,9 +5,11 @@
 use fusekit::testing::{check_measurement_model, Tolerance};
 use fusekit_models::earth::{earth_rate_ned, normal_gravity};
 use fusekit_models::ins::quaternion;
-use fusekit_models::pad::{known_position, pad_truth, PadAlignment, RailAttitude, ZeroVelocity};
+use fusekit_models::rd08::pad::{
+    known_position, pad_truth, PadAlignment, RailAttitude, ZeroVelocity,
+};
+use fusekit_models::rd08::{CaseError, Rd08Case, Scenario};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{CaseError, Rd08Case, Scenario};
 use nalgebra::Vector3;
 
 fn scenario(duration_s: f64) -> Scenario {

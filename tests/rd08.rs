@@ -1,8 +1,8 @@
 //! The RD-08 case end to end: GPS fusion against the unaided INS, on the paper's scenario.
 
 use fusekit_models::ins::position_error_ned;
+use fusekit_models::rd08::{FilterRun, Rd08Case, Scenario};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{FilterRun, Rd08Case, Scenario};
 use nalgebra::Vector3;
 
 fn case(scenario: &Scenario) -> Rd08Case {
@@ -120,7 +120,7 @@ fn literal_and_consistent_q_both_run_and_differ() {
     let mut scenario = Scenario::default();
     let case = case(&scenario);
     let (_, consistent) = scenario.run(&case, false).unwrap();
-    scenario.q_variant = fusekit_models::scenario::QVariant::Literal;
+    scenario.q_variant = fusekit_models::rd08::QVariant::Literal;
     let (_, literal) = scenario.run(&case, false).unwrap();
     // Eq. 29 as printed is 100× the consistent Q at 100 Hz: the unaided INS claims a far
     // larger uncertainty, so its NEES is far smaller for the same errors.
@@ -187,7 +187,9 @@ fn ins_and_gps_pass_the_conformance_suite_along_the_flight() {
 /// the recorded one: the same innovations and final estimate, to the bit, every engine.
 #[test]
 fn an_unrecorded_run_filters_exactly_like_a_recorded_one() {
-    use fusekit_models::scenario::{run_filter, run_filter_unrecorded, EngineKind};
+    use fusekit::run::Recording;
+    use fusekit::EngineKind;
+    use fusekit_models::rd08::run_flight;
     let base = Scenario {
         duration_s: 5.0,
         ..Scenario::default()
@@ -203,9 +205,26 @@ fn an_unrecorded_run_filters_exactly_like_a_recorded_one() {
         let x0 = scenario.initial_estimate(&case.truth[0]);
         let build = || scenario.build_filter_at(x0, case.log.imu[0].t).unwrap();
         let (mut a, mut b) = (build(), build());
-        let recorded = run_filter(&mut a, &case.log.imu, Some(&case.log.gps), &gps, t_end).unwrap();
-        let bare =
-            run_filter_unrecorded(&mut b, &case.log.imu, Some(&case.log.gps), &gps, t_end).unwrap();
+        let recorded = run_flight(
+            &mut a,
+            &case.log.imu,
+            &case.log.gps,
+            &gps,
+            t_end,
+            Recording::Every(1),
+            &mut (),
+        )
+        .unwrap();
+        let bare = run_flight(
+            &mut b,
+            &case.log.imu,
+            &case.log.gps,
+            &gps,
+            t_end,
+            Recording::Final,
+            &mut (),
+        )
+        .unwrap();
         assert_eq!(bare.estimates.len(), 1, "{engine:?}");
         assert!(recorded.estimates.len() > 400, "{engine:?}");
         assert_eq!(

@@ -20,10 +20,11 @@
 use std::sync::OnceLock;
 
 use fusekit::montecarlo::MonteCarlo;
+use fusekit::EngineKind;
 use fusekit_models::campaign::{campaign_table, run_campaign, CampaignReport, CampaignRow};
 use fusekit_models::ins::NE;
+use fusekit_models::rd08::Scenario;
 use fusekit_models::rocket::{Rocket, Trajectory};
-use fusekit_models::scenario::{EngineKind, Scenario};
 use fusekit_models::sensors::BiasModel;
 
 const RUNS: usize = 20;

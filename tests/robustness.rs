@@ -6,14 +6,13 @@
 use std::sync::OnceLock;
 use std::time::Instant;
 
+use fusekit::run::Recording;
 use fusekit::{Filter, KalmanConfig};
 use fusekit_models::earth::{earth_rate_ned, euler_to_quat, normal_gravity, radii};
 use fusekit_models::ins::{NE, NX};
 use fusekit_models::io::{self, parse_gps, parse_imu, parse_truth, IoError, ReadOptions};
+use fusekit_models::rd08::{run_flight, truth_states, FilterRun, InsEngine, Rd08Case, Scenario};
 use fusekit_models::rocket::{Rocket, TruthSample};
-use fusekit_models::scenario::{
-    run_filter, truth_states, FilterRun, InsFilter, Rd08Case, Scenario,
-};
 use fusekit_models::sensors::{simulate_sensors, GpsFix, SensorConfig};
 use nalgebra::{SMatrix, Vector3, Vector4};
 use proptest::prelude::*;
@@ -356,16 +355,16 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
     for scenario in [
         Scenario::default(),
         Scenario {
-            engine: fusekit_models::scenario::EngineKind::Eskf,
+            engine: fusekit::EngineKind::Eskf,
             ..gated()
         },
         Scenario {
-            engine: fusekit_models::scenario::EngineKind::Ukf,
+            engine: fusekit::EngineKind::Ukf,
             ..Scenario::default()
         },
     ] {
         let mut filter = scenario
-            .build_filter(scenario.initial_estimate(&x0))
+            .build_filter_at(scenario.initial_estimate(&x0), 0.0)
             .unwrap();
         let chunk = 6_000; // 60 s: check P and q every minute
         let mut checks = 0;
@@ -373,12 +372,15 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
         let mut a = 0;
         while a + 1 < log.imu.len() {
             let b = (a + chunk).min(log.imu.len() - 1);
-            let run = run_filter(
+            let fixes = fixes_in(&log.gps, filter.time(), a == 0, log.imu[b].t);
+            let run = run_flight(
                 &mut filter,
                 &log.imu[a..=b],
-                Some(&log.gps),
+                fixes,
                 &scenario.gps_model(),
                 log.imu[b].t,
+                Recording::Every(1),
+                &mut (),
             )
             .unwrap();
             fused += run.innovations.len();
@@ -398,7 +400,11 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
             a = b;
         }
         assert!((filter.time() - duration).abs() < 1e-6);
-        assert_eq!(fused, log.gps.len() - 1, "every fix after t0 fused");
+        assert_eq!(
+            fused,
+            log.gps.len(),
+            "every fix fused, the one at t0 included"
+        );
         println!(
             "{:?}: {duration} s at 100 Hz ({} IMU steps, {fused} GPS updates), P SPD and |q| = 1 at {checks} checks; final σ_h {:.2} m",
             scenario.engine,
@@ -558,17 +564,17 @@ fn step() -> impl Strategy<Value = Step> {
 }
 
 /// A freshly built filter of each engine at rest on the ground.
-fn fresh_filters() -> Vec<InsFilter> {
+fn fresh_filters() -> Vec<InsEngine> {
     let x0 = truth_states(&[at_rest(0.0)], &Vector3::zeros(), &Vector3::zeros())[0];
     [Scenario::default(), gated()]
         .into_iter()
         .flat_map(|s| {
-            fusekit_models::scenario::EngineKind::ALL.map(|engine| {
+            fusekit::EngineKind::ALL.map(|engine| {
                 let s = Scenario {
                     engine,
                     ..s.clone()
                 };
-                s.build_filter(x0).unwrap()
+                s.build_filter_at(x0, 0.0).unwrap()
             })
         })
         .collect()
@@ -630,15 +636,42 @@ where
     let (imu, gps) = (&case.log.imu[..=n], &case.log.gps[..]);
     let model = Scenario::default().gps_model();
     let mut whole = filter.clone();
-    let run = run_filter(&mut whole, imu, Some(gps), &model, imu[n].t).unwrap();
+    let all = fixes_in(gps, imu[0].t, true, imu[n].t);
+    let run = run_flight(
+        &mut whole,
+        &imu[..=n],
+        all,
+        &model,
+        imu[n].t,
+        Recording::Every(1),
+        &mut (),
+    )
+    .unwrap();
     let mut first = filter;
     let half = n / 2;
-    let mut resumed_run =
-        run_filter(&mut first, &imu[..=half], Some(gps), &model, imu[half].t).unwrap();
+    let mut resumed_run = run_flight(
+        &mut first,
+        &imu[..=half],
+        fixes_in(gps, imu[0].t, true, imu[half].t),
+        &model,
+        imu[half].t,
+        Recording::Every(1),
+        &mut (),
+    )
+    .unwrap();
     let json = serde_json::to_string(&first).unwrap();
     drop(first);
     let mut restored: F = serde_json::from_str(&json).unwrap();
-    let second = run_filter(&mut restored, &imu[half..], Some(gps), &model, imu[n].t).unwrap();
+    let second = run_flight(
+        &mut restored,
+        &imu[half..=n],
+        fixes_in(gps, imu[half].t, false, imu[n].t),
+        &model,
+        imu[n].t,
+        Recording::Every(1),
+        &mut (),
+    )
+    .unwrap();
     // The second run starts with the checkpoint's estimate, already recorded.
     resumed_run
         .estimates
@@ -659,7 +692,7 @@ fn assert_bitwise_equal<F: Filter<NX, NE, 6> + serde::Serialize>(
     );
     assert_eq!(ra.estimates.len(), rb.estimates.len());
     for (x, y) in ra.estimates.iter().zip(&rb.estimates) {
-        let bits = |e: &fusekit_models::scenario::Estimate| {
+        let bits = |e: &fusekit_models::rd08::Estimate| {
             e.x.iter()
                 .chain(e.p.iter())
                 .chain([&e.t])
@@ -678,10 +711,10 @@ fn assert_bitwise_equal<F: Filter<NX, NE, 6> + serde::Serialize>(
 fn checkpoint_and_resume_is_bitwise_identical() {
     let case = rd08();
     let n = 2_000; // 20 s of flight
-    for engine in fusekit_models::scenario::EngineKind::ALL {
+    for engine in fusekit::EngineKind::ALL {
         let scenario = Scenario { engine, ..gated() };
         let filter = scenario
-            .build_filter(scenario.initial_estimate(&case.truth[0]))
+            .build_filter_at(scenario.initial_estimate(&case.truth[0]), 0.0)
             .unwrap();
         let (whole, resumed) = split_run(filter, case, n);
         assert_bitwise_equal(engine.name(), &whole, &resumed);
@@ -689,4 +722,17 @@ fn checkpoint_and_resume_is_bitwise_identical() {
     // The configuration travels too.
     let text = toml::to_string(&gated()).unwrap();
     assert_eq!(Scenario::from_toml_str(&text).unwrap(), gated());
+}
+
+/// The fixes a run from `from` to `to` fuses: stamped after `from` (at it too for the
+/// first of chunked runs; a later chunk's start fix was fused by the chunk before), up to
+/// `to` (1 ns tolerance, as the runner's).
+fn fixes_in(gps: &[GpsFix], from: f64, first: bool, to: f64) -> &[GpsFix] {
+    let a = if first {
+        gps.partition_point(|f| f.t < from - 1e-9)
+    } else {
+        gps.partition_point(|f| f.t <= from + 1e-9)
+    };
+    let b = gps.partition_point(|f| f.t <= to + 1e-9);
+    &gps[a..b.max(a)]
 }

@@ -5,10 +5,11 @@
 
 use fusekit::engine::Ekf;
 use fusekit::manifold::{quat_conj, quat_log, quat_mul};
+use fusekit::run::Recording;
 use fusekit::{Continuous, Filter, ProcessNoise};
 use fusekit_models::ins::{position_error_ned, quaternion, Gps, Ins, InsSpace, NX};
+use fusekit_models::rd08::run_flight;
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::run_filter;
 use fusekit_models::sensors::{simulate_sensors, BiasModel, SensorConfig};
 use nalgebra::{SMatrix, SVector, Vector3};
 
@@ -36,7 +37,7 @@ fn ins_mechanization_reproduces_the_six_dof_flight() {
     x0[5] = s0.h;
     x0.fixed_rows_mut::<4>(6).copy_from(&s0.q_nb);
     let p0 = SMatrix::<f64, NX, NX>::identity() * 1e-6;
-    let mut ins = Ekf::ekf(
+    let mut ins = Ekf::ekf_ambient(
         Continuous::new(Ins),
         InsSpace::default(),
         x0,
@@ -47,7 +48,16 @@ fn ins_mechanization_reproduces_the_six_dof_flight() {
     .unwrap();
     let gps = Gps::from_degrees(1e-4, 1e-4, 20.0);
     let burnout = 4.9;
-    let run = run_filter(&mut ins, &log.imu, None, &gps, flight.duration()).unwrap();
+    let run = run_flight(
+        &mut ins,
+        &log.imu,
+        &[],
+        &gps,
+        flight.duration(),
+        Recording::Every(1),
+        &mut (),
+    )
+    .unwrap();
     let (mut worst_v, mut worst_p, mut worst_att) = (0.0f64, 0.0f64, 0.0f64);
     let (mut worst_v_all, mut worst_p_all, mut worst_att_all) = (0.0f64, 0.0f64, 0.0f64);
     for (e, s) in run.estimates.iter().zip(&flight.samples) {

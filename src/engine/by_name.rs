@@ -93,7 +93,11 @@ impl std::str::FromStr for EngineKind {
 // Every variant holds a few kB of fixed-size matrices; boxing would only add a pointer
 // chase to each step.
 #[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(bound(
+    serialize = "P: Serialize, Sp: Serialize",
+    deserialize = "P: Deserialize<'de>, Sp: Deserialize<'de>, B: Default"
+))]
 pub enum Engine<P, Sp, const N: usize, const D: usize, const U: usize, B = NalgebraFixed> {
     /// Additive EKF.
     Ekf(Ekf<P, Sp, N, D, U, B>),
@@ -248,11 +252,7 @@ pub struct FilterBuilder<P, Sp, const N: usize, const D: usize, const U: usize> 
     record_history: bool,
 }
 
-impl<P, Sp, const N: usize, const D: usize, const U: usize> FilterBuilder<P, Sp, N, D, U>
-where
-    P: Propagator<N, U> + Clone,
-    Sp: StateSpace<N, D> + Clone,
-{
+impl<P, Sp, const N: usize, const D: usize, const U: usize> FilterBuilder<P, Sp, N, D, U> {
     /// A builder for `propagator` on `space`, starting at `t = 0` with the default policy
     /// ([`KalmanConfig::default`], Merwe sigma points, jitter repair), no smoothing record.
     /// The initial estimate and the process noise must be set before building.
@@ -326,7 +326,14 @@ where
     pub fn start_time(&self) -> f64 {
         self.t0
     }
+}
 
+/// Building clones the model and its space into each engine, so one builder serves many.
+impl<P, Sp, const N: usize, const D: usize, const U: usize> FilterBuilder<P, Sp, N, D, U>
+where
+    P: Propagator<N, U> + Clone,
+    Sp: StateSpace<N, D> + Clone,
+{
     fn parts(
         &self,
     ) -> Result<(
