@@ -38,6 +38,13 @@ use crate::scalar::Scalar;
 pub trait ProcessModel<const N: usize, const U: usize> {
     /// The time derivative of the state.
     fn derivative<S: Scalar>(&self, x: &SVector<S, N>, u: &SVector<S, U>, t: f64) -> SVector<S, N>;
+
+    /// Per-sample variances `W_u(x, t)` of the input noise at state `x` and time `t`, to
+    /// use instead of [`crate::ProcessNoise::input`] for the step from `t` (an IMU noisier
+    /// under thrust vibration, say); `None` (the default) keeps the fixed `W_u`.
+    fn input_noise_at(&self, _x: &SVector<f64, N>, _t: f64) -> Option<SMatrix<f64, U, U>> {
+        None
+    }
 }
 
 /// A discrete-time process model `x⁺ = φ(x, u, t, Δt)`.
@@ -50,6 +57,12 @@ pub trait DiscreteProcessModel<const N: usize, const U: usize> {
         t: f64,
         dt: f64,
     ) -> SVector<S, N>;
+
+    /// State- and time-dependent input-noise variances: see
+    /// [`ProcessModel::input_noise_at`].
+    fn input_noise_at(&self, _x: &SVector<f64, N>, _t: f64) -> Option<SMatrix<f64, U, U>> {
+        None
+    }
 }
 
 /// A measurement model `z = h(x) + v`, `v ~ N(0, R)`, with measurement size `M`.
@@ -127,6 +140,12 @@ pub trait Propagator<const N: usize, const U: usize> {
 
     /// How Φ is formed from the Jacobian of [`Propagator::linearization_map`].
     fn transition(&self) -> Transition;
+
+    /// The model's state- and time-dependent input-noise variances, if it has them
+    /// ([`ProcessModel::input_noise_at`]).
+    fn input_noise_at(&self, _x: &SVector<f64, N>, _t: f64) -> Option<SMatrix<f64, U, U>> {
+        None
+    }
 
     /// The continuous rate `f(x, u, t)` when the linearisation map is the Euler step
     /// `x + f(x, u, t)Δt` (the series transitions), else `None` (the default).
@@ -249,6 +268,10 @@ impl<M: ProcessModel<N, U>, const N: usize, const U: usize> Propagator<N, U> for
         self.transition
     }
 
+    fn input_noise_at(&self, x: &SVector<f64, N>, t: f64) -> Option<SMatrix<f64, U, U>> {
+        self.model.input_noise_at(x, t)
+    }
+
     #[inline(always)]
     fn linearization_rate<S: Scalar>(
         &self,
@@ -292,5 +315,9 @@ impl<M: DiscreteProcessModel<N, U>, const N: usize, const U: usize> Propagator<N
 
     fn transition(&self) -> Transition {
         Transition::ExactStep
+    }
+
+    fn input_noise_at(&self, x: &SVector<f64, N>, t: f64) -> Option<SMatrix<f64, U, U>> {
+        self.0.input_noise_at(x, t)
     }
 }

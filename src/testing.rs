@@ -109,6 +109,8 @@ pub struct Report {
     pub worst_state_jacobian_error: f64,
     /// Largest `|autodiff − finite difference|` over ∂f/∂u (process models).
     pub worst_input_jacobian_error: f64,
+    /// Largest violation of a `⊞`/`⊟` law (state spaces).
+    pub worst_law_error: f64,
 }
 
 fn first_non_finite<'a>(v: impl IntoIterator<Item = &'a f64>) -> Option<usize> {
@@ -249,18 +251,22 @@ where
 
 /// Checks the `⊞`/`⊟` laws of a state space at `(x, δ)` samples (`x` on the manifold, `δ`
 /// small enough to stay in the chart): `x ⊞ 0 = x`, `(x ⊞ δ) ⊟ x = δ`,
-/// `x ⊞ ((x ⊞ δ) ⊟ x) = x ⊞ δ`, and `∂[(x ⊞ δ) ⊟ x]/∂δ = I` at `δ = 0` by autodiff.
+/// `x ⊞ ((x ⊞ δ) ⊟ x) = x ⊞ δ`, and `∂[(x ⊞ δ) ⊟ x]/∂δ = I` at `δ = 0` by autodiff. A law
+/// holds when its largest violation is at most `tol.abs + tol.rel · m`, `m` the largest
+/// magnitude among the vectors compared (a height of 1e3 m carries round-off of 1e-13).
 pub fn check_state_space<Sp, const N: usize, const D: usize>(
     space: &Sp,
     samples: &[(SVector<f64, N>, SVector<f64, D>)],
-    tolerance: f64,
-) -> Result<(), ConformanceError>
+    tol: Tolerance,
+) -> Result<Report, ConformanceError>
 where
     Sp: StateSpace<N, D> + ?Sized,
 {
+    let mut report = Report::default();
     for (i, (x, delta)) in samples.iter().enumerate() {
-        let law = |law, error: f64| {
-            if error <= tolerance {
+        let mut law = |law, error: f64, magnitude: f64| {
+            if error <= tol.abs + tol.rel * magnitude {
+                report.worst_law_error = report.worst_law_error.max(error);
                 Ok(())
             } else {
                 Err(ConformanceError::ManifoldLaw {
@@ -271,7 +277,7 @@ where
             }
         };
         let zero = space.plus(x, &SVector::<f64, D>::zeros());
-        law("x ⊞ 0 = x", (zero - x).amax())?;
+        law("x ⊞ 0 = x", (zero - x).amax(), x.amax())?;
         let y = space.plus(x, delta);
         if let Some(index) = first_non_finite(y.iter()) {
             return Err(ConformanceError::NonFinite {
@@ -281,8 +287,12 @@ where
             });
         }
         let back = space.minus(&y, x);
-        law("(x ⊞ δ) ⊟ x = δ", (back - delta).amax())?;
-        law("x ⊞ (y ⊟ x) = y", (space.plus(x, &back) - y).amax())?;
+        law("(x ⊞ δ) ⊟ x = δ", (back - delta).amax(), delta.amax())?;
+        law(
+            "x ⊞ (y ⊟ x) = y",
+            (space.plus(x, &back) - y).amax(),
+            y.amax(),
+        )?;
         let (_, j) = jacobian(&SVector::<f64, D>::zeros(), |d| {
             let xd = lift::<Dual<D>, N>(x);
             space.minus(&space.plus(&xd, d), &xd)
@@ -290,7 +300,9 @@ where
         law(
             "∂[(x ⊞ δ) ⊟ x]/∂δ = I",
             (j - SMatrix::<f64, D, D>::identity()).amax(),
+            1.0,
         )?;
+        report.samples += 1;
     }
-    Ok(())
+    Ok(report)
 }

@@ -572,11 +572,24 @@ fn conformance_suite_passes_correct_models() {
         .into_iter()
         .map(|(x, _, _)| (x, SVector::<f64, 6>::new(0.1, -0.3, 0.2, 1.0, -2.0, 0.5)))
         .collect();
-    check_state_space(&sp, &space_samples, 1e-12).unwrap();
+    let report = check_state_space(
+        &sp,
+        &space_samples,
+        Tolerance {
+            abs: 1e-12,
+            rel: 0.0,
+        },
+    )
+    .unwrap();
+    assert_eq!(report.samples, space_samples.len());
+    assert!(report.worst_law_error < 1e-12);
     check_state_space(
         &Euclidean,
         &[(Vector3::new(1.0, 2.0, 3.0), Vector3::new(-0.5, 0.1, 7.0))],
-        1e-12,
+        Tolerance {
+            abs: 1e-12,
+            rel: 0.0,
+        },
     )
     .unwrap();
 }
@@ -824,21 +837,42 @@ fn conformance_rejects_broken_measurement_models() {
 fn conformance_rejects_broken_state_spaces() {
     let samples = [(Vector2::new(1.0, -2.0), Vector2::new(0.1, 0.2))];
     assert!(matches!(
-        check_state_space(&ScaledMinus, &samples, 1e-12),
+        check_state_space(
+            &ScaledMinus,
+            &samples,
+            Tolerance {
+                abs: 1e-12,
+                rel: 0.0
+            }
+        ),
         Err(ConformanceError::ManifoldLaw {
             law: "(x ⊞ δ) ⊟ x = δ",
             ..
         })
     ));
     assert!(matches!(
-        check_state_space(&OffsetPlus, &samples, 1e-12),
+        check_state_space(
+            &OffsetPlus,
+            &samples,
+            Tolerance {
+                abs: 1e-12,
+                rel: 0.0
+            }
+        ),
         Err(ConformanceError::ManifoldLaw {
             law: "x ⊞ 0 = x",
             ..
         })
     ));
     assert!(matches!(
-        check_state_space(&DetachedMinus, &samples, 1e-12),
+        check_state_space(
+            &DetachedMinus,
+            &samples,
+            Tolerance {
+                abs: 1e-12,
+                rel: 0.0
+            }
+        ),
         Err(ConformanceError::ManifoldLaw {
             law: "∂[(x ⊞ δ) ⊟ x]/∂δ = I",
             ..
@@ -850,7 +884,14 @@ fn conformance_rejects_broken_state_spaces() {
         Vector3::new(0.4, 0.1, -0.3),
     )];
     assert!(matches!(
-        check_state_space(&NaiveQuaternion, &quat_samples, 1e-9),
+        check_state_space(
+            &NaiveQuaternion,
+            &quat_samples,
+            Tolerance {
+                abs: 1e-9,
+                rel: 0.0
+            }
+        ),
         Err(ConformanceError::ManifoldLaw { .. })
     ));
 }

@@ -113,7 +113,15 @@ fn ins_state_space_laws_hold() {
         pts.push((x, d));
         pts.push((x, d * 200.0)); // a 1-rad-class attitude correction
     }
-    check_state_space(&InsSpace::default(), &pts, 1e-9).unwrap();
+    check_state_space(
+        &InsSpace::default(),
+        &pts,
+        Tolerance {
+            abs: 1e-9,
+            rel: 0.0,
+        },
+    )
+    .unwrap();
 }
 
 /// At rest on the ellipsoid with an ideal IMU (gyro = Earth rate, accelerometer = −g, in

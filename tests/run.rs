@@ -604,3 +604,39 @@ fn streams_of_different_sizes_run_side_by_side() {
     assert_eq!(pv.innovations().len(), 20);
     assert!((filter.estimate()[1] - 2.0).abs() < 0.05);
 }
+
+/// A cart whose input noise is four times larger (σ twice) after t = 1 s: a motor that
+/// vibrates once running.
+#[derive(Clone)]
+struct VibratingCart;
+impl ProcessModel<2, 1> for VibratingCart {
+    fn derivative<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>, t: f64) -> SVector<S, 2> {
+        Cart.derivative(x, u, t)
+    }
+    fn input_noise_at(&self, _x: &SVector<f64, 2>, t: f64) -> Option<SMatrix<f64, 1, 1>> {
+        (t >= 1.0).then(|| SMatrix::<f64, 1, 1>::new(4e-4))
+    }
+}
+
+#[test]
+fn the_engines_use_the_state_and_time_dependent_input_noise() {
+    let w = SMatrix::<f64, 1, 1>::new(1e-4);
+    for kind in EngineKind::ALL {
+        let build = |at: f64| {
+            FilterBuilder::new(Continuous::new(VibratingCart), Euclidean)
+                .initial(SVector::zeros(), SMatrix::identity() * 1e-6)
+                .noise(ProcessNoise::from_inputs(w))
+                .at(at)
+                .build(kind)
+                .unwrap()
+        };
+        let u = SVector::<f64, 1>::new(0.0);
+        let (mut quiet, mut loud) = (build(0.0), build(1.0));
+        quiet.predict(&u, 0.01).unwrap();
+        loud.predict(&u, 0.01).unwrap();
+        // The velocity variance grows by W ΔT² (the default scaling): 1e-8, then 4e-8.
+        let grow = |f: &fusekit::Engine<_, _, 2, 2, 1>| f.covariance()[(1, 1)] - 1e-6;
+        assert!((grow(&quiet) - 1e-8).abs() < 1e-15, "{kind}: {}", grow(&quiet));
+        assert!((grow(&loud) - 4e-8).abs() < 1e-15, "{kind}: {}", grow(&loud));
+    }
+}

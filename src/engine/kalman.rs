@@ -245,7 +245,21 @@ where
         let (propagator, chart) = (&self.propagator, &self.chart);
         step_jacobians(propagator, chart, &self.x, u, self.t, dt, &mut phi, &mut g);
         let mut q = SMatrix::<f64, K, K>::zeros();
-        process_noise(&self.noise, &self.space, chart, &self.x, &g, dt, &mut q);
+        let w_now = self.propagator.input_noise_at(&self.x, self.t);
+        if let Some(w) = &w_now {
+            check_finite("input noise W(x, t)", w.as_slice())?;
+        }
+        let noise = &self.noise;
+        process_noise(
+            noise,
+            w_now.as_ref(),
+            &self.space,
+            chart,
+            &self.x,
+            &g,
+            dt,
+            &mut q,
+        );
         let mut p = SMatrix::<f64, K, K>::zeros();
         self.backend.propagate(&phi, &self.p, &q, &mut p);
         check_bounded("predicted state", x.as_slice())?;

@@ -194,6 +194,7 @@ where
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn process_noise<Sp, C, const N: usize, const K: usize, const D: usize, const U: usize>(
     noise: &ProcessNoise<U, D>,
+    input_now: Option<&SMatrix<f64, U, U>>,
     space: &Sp,
     chart: &C,
     x: &SVector<f64, N>,
@@ -204,11 +205,13 @@ pub(crate) fn process_noise<Sp, C, const N: usize, const K: usize, const D: usiz
     Sp: StateSpace<N, D>,
     C: StateSpace<N, K>,
 {
-    match &noise.input {
+    // The model's W_u(x, t) where it has one, else the fixed W_u.
+    let input = input_now.or(noise.input.as_ref());
+    match input {
         Some(w) => sparse_sandwich_into(g, w, q),
         None => q.fill(0.0),
     }
-    if noise.input.is_some() && noise.scaling == InputNoiseScaling::Dt {
+    if input.is_some() && noise.scaling == InputNoiseScaling::Dt {
         *q /= dt;
     }
     if noise.additive_density.is_some() || noise.per_step.is_some() {

@@ -505,7 +505,12 @@ where
         let g: SMatrix<f64, D, U> =
             input_jacobian_in_chart(&self.propagator, &self.space, &x0, u, self.t, dt);
         let mut q = SMatrix::<f64, D, D>::zeros();
-        process_noise(&self.noise, &self.space, &self.space, &x0, &g, dt, &mut q);
+        let w_now = self.propagator.input_noise_at(&x0, self.t);
+        if let Some(w) = &w_now {
+            check_finite("input noise W(x, t)", w.as_slice())?;
+        }
+        let (noise, space) = (&self.noise, &self.space);
+        process_noise(noise, w_now.as_ref(), space, space, &x0, &g, dt, &mut q);
         p += q;
         p = symmetrize(&p);
         check_bounded("predicted state", x.as_slice())?;

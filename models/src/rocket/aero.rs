@@ -18,31 +18,9 @@
 //! The Barrowman coefficients are incompressible (no Prandtl–Glauert factor): RD-08 stays
 //! subsonic and the normal-force slope matters mostly at low speed near apogee.
 
-use super::vehicle::{interp_clamped, Airframe, VehicleError};
+use super::vehicle::{interp_clamped, nose_cp_fraction, Airframe, VehicleError};
 use nalgebra::Vector3;
 use std::f64::consts::PI;
-
-/// Nose CP position as a fraction of the nose length from the tip (Barrowman's table; the
-/// von Kármán value is exact: `X = L − V/A_base = L/2` for that shape).
-pub fn nose_cp_fraction(kind: &str) -> Result<f64, VehicleError> {
-    let k: String = kind
-        .chars()
-        .filter(|c| c.is_ascii_alphanumeric())
-        .collect::<String>()
-        .to_ascii_lowercase();
-    match k.as_str() {
-        "vonkarman" | "haack" | "ldhaack" => Ok(0.5),
-        "ogive" | "tangentogive" => Ok(0.466),
-        "cone" | "conical" => Ok(2.0 / 3.0),
-        "parabolic" => Ok(0.5),
-        "elliptical" => Ok(1.0 / 3.0),
-        _ => Err(VehicleError::Unsupported {
-            field: "airframe.nose_kind",
-            value: kind.to_string(),
-            reason: "known nose shapes: von Karman, ogive, cone, parabolic, elliptical",
-        }),
-    }
-}
 
 /// Barrowman's normal-force slopes (per radian, reference area `π r²`) and their stations.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -274,7 +274,7 @@ impl Vehicle {
                 reason: "roll forcing is not modelled",
             });
         }
-        super::aero::nose_cp_fraction(&a.nose_kind)?;
+        nose_cp_fraction(&a.nose_kind)?;
 
         let m = &self.mass;
         pos("mass.mass_kg", m.mass_kg)?;
@@ -554,6 +554,28 @@ impl MassModel {
             inertia_axial_rate: mp_rate * ka2,
             inertia_lateral_rate: mp_rate * (kl2 + (xp - cg).powi(2)),
         }
+    }
+}
+
+/// Nose CP position as a fraction of the nose length from the tip (Barrowman's table; the
+/// von Kármán value is exact: `X = L − V/A_base = L/2` for that shape).
+pub fn nose_cp_fraction(kind: &str) -> Result<f64, VehicleError> {
+    let k: String = kind
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric())
+        .collect::<String>()
+        .to_ascii_lowercase();
+    match k.as_str() {
+        "vonkarman" | "haack" | "ldhaack" => Ok(0.5),
+        "ogive" | "tangentogive" => Ok(0.466),
+        "cone" | "conical" => Ok(2.0 / 3.0),
+        "parabolic" => Ok(0.5),
+        "elliptical" => Ok(1.0 / 3.0),
+        _ => Err(VehicleError::Unsupported {
+            field: "airframe.nose_kind",
+            value: kind.to_string(),
+            reason: "known nose shapes: von Karman, ogive, cone, parabolic, elliptical",
+        }),
     }
 }
 
