@@ -7,8 +7,11 @@
 //!   update of the EKF, the error-state EKF and the UKF on the 16-state INS of
 //!   `fusekit-models`, per backend;
 //! - `rd08_flight`: a whole RD-08 flight (the default scenario, 100 Hz IMU, 10 Hz GPS)
-//!   filtered by the EKF and by the UKF, single-threaded, with the estimates recorded as
-//!   `run_filter` does and without (`run_filter_unrecorded`: the filtering alone);
+//!   filtered by the EKF and by the UKF, single-threaded, through the runner
+//!   (`run_flight`) with every estimate recorded (`Recording::Every(1)`) and with the final
+//!   one only (`Recording::Final`: the filtering alone), beside a hand-written loop making
+//!   the same filter calls (`…_hand_loop`: what the runner's bookkeeping is measured
+//!   against); `cargo bench --bench backends -- rd08_flight` runs this group alone;
 //! - `sweep_kernel/{predict,joseph}` and `sweep_ekf/{predict,update}`: the same at
 //!   n = 6 … 512 on the coupled-oscillator model ([`fusekit::synthetic`]), per backend.
 //!
@@ -21,15 +24,18 @@ use std::time::Duration;
 
 use criterion::{BatchSize, BenchmarkId, Criterion};
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
-use fusekit::engine::Ukf;
-use fusekit::manifold::chart_jacobian;
+use fusekit::run::Recording;
 use fusekit::synthetic::{AnglesOf3, CoupledOscillators};
-use fusekit::{Continuous, Euclidean, Filter, Kalman, MeasurementModel, ProcessNoise};
-use fusekit_models::ins::{Ins, InsSpace, NE, NX};
-use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{
-    imu_input, run_filter, run_filter_unrecorded, InsFilter, Rd08Case, Scenario,
+use fusekit::{
+    Continuous, Engine, EngineKind, Euclidean, Filter, FilterError, Innovation, Kalman,
+    MeasurementModel, ProcessNoise,
 };
+use fusekit_models::ins::{Gps, Ins, NE, NU, NX, NZ};
+use fusekit_models::rd08::flight::gps_vector;
+use fusekit_models::rd08::imu::imu_input;
+use fusekit_models::rd08::{run_flight, InsEngine, Rd08Case, Scenario};
+use fusekit_models::rocket::Rocket;
+use fusekit_models::sensors::{GpsFix, ImuSample};
 use nalgebra::{SMatrix, SVector};
 
 /// A well-conditioned SPD matrix and a Φ close to identity, reproducible.
@@ -102,32 +108,39 @@ impl Ins16 {
         Self { scenario, case }
     }
 
-    /// The filters after 10 s of flight (a realistic covariance), and the next IMU input
-    /// and GPS fix.
-    fn warmed(&self) -> (InsFilter, SVector<f64, 6>, SVector<f64, 3>) {
-        let imu = &self.case.log.imu;
+    /// `kind` built from the scenario's description (the EKF with Table 3's ambient `P₀`,
+    /// the tangent engines with `J P₀ Jᵀ`) at the first IMU time.
+    fn filter(&self, kind: EngineKind) -> InsEngine {
         let x0 = self.scenario.initial_estimate(&self.case.truth[0]);
-        let mut f = self.scenario.build_filter_at(x0, imu[0].t).unwrap();
-        let k = 1000;
-        let gps = self.scenario.gps_model();
-        run_filter(&mut f, imu, Some(&self.case.log.gps), &gps, imu[k].t).unwrap();
-        let u = imu_input(&imu[k], &imu[k + 1]);
-        let fix = self.case.log.gps.iter().find(|g| g.t > imu[k].t).unwrap();
-        (f, u, SVector::<f64, 3>::new(fix.lat, fix.lon, fix.h))
+        self.scenario
+            .builder(x0, self.case.log.imu[0].t)
+            .build(kind)
+            .unwrap()
     }
 
-    fn ukf(&self) -> Ukf<Continuous<Ins>, InsSpace, NX, NE, 6> {
-        let x0 = self.scenario.initial_estimate(&self.case.truth[0]);
-        let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &InsSpace::default(), &x0);
-        Ukf::new(
-            Continuous::new(Ins),
-            InsSpace::default(),
-            x0,
-            j * self.scenario.p0_ambient() * j.transpose(),
-            self.scenario.process_noise(),
-            self.case.log.imu[0].t,
+    /// `kind` after 10 s of flight (a realistic covariance), and the next IMU input and
+    /// GPS fix.
+    fn warmed(&self, kind: EngineKind) -> (InsEngine, SVector<f64, NU>, SVector<f64, NZ>) {
+        let imu = &self.case.log.imu;
+        let gps = &self.case.log.gps;
+        let mut f = self.filter(kind);
+        let k = 1000;
+        // The runner refuses fixes outside its span: those up to the warm-up's end only.
+        let fixes = &gps[..gps.partition_point(|g| g.t <= imu[k].t + 1e-9)];
+        let model = self.scenario.gps_model();
+        run_flight(
+            &mut f,
+            imu,
+            fixes,
+            &model,
+            imu[k].t,
+            Recording::Final,
+            &mut (),
         )
-        .unwrap()
+        .unwrap();
+        let u = imu_input(&imu[k], &imu[k + 1]);
+        let fix = gps.iter().find(|g| g.t > imu[k].t).unwrap();
+        (f, u, gps_vector(fix))
     }
 }
 
@@ -164,46 +177,15 @@ fn step<F: Filter<NX, NE, 6> + Clone>(
 
 fn ins_engines<B: Backend>(c: &mut Criterion, ins: &Ins16, backend: B) {
     let gps = ins.scenario.gps_model();
-    for engine in [
-        fusekit_models::scenario::EngineKind::Ekf,
-        fusekit_models::scenario::EngineKind::Eskf,
-    ] {
-        let scenario = Scenario {
-            engine,
-            ..ins.scenario.clone()
-        };
-        let ins = Ins16 {
-            scenario,
-            case: ins.case.clone(),
-        };
-        let (f, u, z) = ins.warmed();
-        match f {
-            InsFilter::Ekf(f) => step(
-                c,
-                "ekf",
-                B::NAME,
-                &f.with_backend(backend.clone()),
-                &u,
-                &z,
-                &gps,
-            ),
-            InsFilter::Eskf(f) => step(
-                c,
-                "eskf",
-                B::NAME,
-                &f.with_backend(backend.clone()),
-                &u,
-                &z,
-                &gps,
-            ),
-            InsFilter::Ukf(_) => unreachable!("the UKF is stepped below"),
+    for kind in EngineKind::ALL {
+        let (f, u, z) = ins.warmed(kind);
+        // Each engine stepped as its own type, without the enum's dispatch.
+        match f.with_backend(backend.clone()) {
+            Engine::Ekf(f) => step(c, "ekf", B::NAME, &f, &u, &z, &gps),
+            Engine::Eskf(f) => step(c, "eskf", B::NAME, &f, &u, &z, &gps),
+            Engine::Ukf(f) => step(c, "ukf", B::NAME, &f, &u, &z, &gps),
         }
     }
-    let (_, u, z) = ins.warmed();
-    let mut ukf = ins.ukf().with_backend(backend);
-    let imu = &ins.case.log.imu;
-    run_filter(&mut ukf, imu, Some(&ins.case.log.gps), &gps, imu[1000].t).unwrap();
-    step(c, "ukf", B::NAME, &ukf, &u, &z, &gps);
 }
 
 /// The pieces of one EKF predict on the INS, timed alone (criterion stands in for a
@@ -216,10 +198,10 @@ fn ins_predict_pieces(c: &mut Criterion, ins: &Ins16) {
     use fusekit::model::rk4_step;
     use fusekit::scalar::lift;
     use fusekit::{Dual, ProcessModel};
-    let (f, u, _) = ins.warmed();
+    let (f, u, _) = ins.warmed(EngineKind::Ekf);
     let x = f.estimate();
-    let InsFilter::Ekf(ekf) = &f else {
-        unreachable!("the default engine is the EKF")
+    let Engine::Ekf(ekf) = &f else {
+        unreachable!("built as the EKF")
     };
     let p = *ekf.chart_covariance();
     let w = ins.scenario.process_noise().input.unwrap();
@@ -273,41 +255,92 @@ fn ins_predict_pieces(c: &mut Criterion, ins: &Ins16) {
     g.finish();
 }
 
+/// The flight loop without the runner: for each IMU interval `(a, b)` the fixes stamped
+/// in it are fused (the filter propagated to each stamp with the interval's input), then
+/// the filter is propagated to `b`; only the innovations and the final estimate are kept.
+/// The loop the flights were run with before the runner, plus the fix at the filter's
+/// start time, which the runner fuses before the first step and that loop dropped: both
+/// make the same 516 updates and the same predicts.
+fn hand_loop<F: Filter<NX, NE, NU>>(
+    filter: &mut F,
+    imu: &[ImuSample],
+    gps: &[GpsFix],
+    model: &Gps,
+    t_end: f64,
+) -> Result<(Vec<Innovation<NZ>>, SVector<f64, NX>), FilterError> {
+    const TOL: f64 = 1e-9;
+    let mut innovations = Vec::with_capacity(gps.len());
+    let start = filter.time();
+    let mut next = gps.partition_point(|f| f.t < start - TOL);
+    while next < gps.len() && gps[next].t <= start + TOL {
+        innovations.push(filter.update(model, &gps_vector(&gps[next]))?);
+        next += 1;
+    }
+    let intervals = imu
+        .windows(2)
+        .skip_while(|w| w[0].t + TOL < start)
+        .take_while(|w| w[1].t <= t_end + TOL);
+    for w in intervals {
+        let (a, b) = (&w[0], &w[1]);
+        let u = imu_input(a, b);
+        while next < gps.len() && gps[next].t <= b.t + TOL {
+            let fix = &gps[next];
+            next += 1;
+            if fix.t < a.t - TOL {
+                continue;
+            }
+            // A stamp within the tolerance after b is fused at b.
+            filter.predict_to(&u, fix.t.min(b.t).max(filter.time()))?;
+            innovations.push(filter.update(model, &gps_vector(fix))?);
+        }
+        filter.predict_to(&u, b.t)?;
+    }
+    Ok((innovations, filter.estimate()))
+}
+
 fn rd08_flight(c: &mut Criterion, ins: &Ins16) {
     let imu = &ins.case.log.imu;
-    let gps = Some(&ins.case.log.gps[..]);
+    let gps = &ins.case.log.gps[..];
     let gps_model = ins.scenario.gps_model();
     let t_end = imu.last().unwrap().t;
-    let x0 = ins.scenario.initial_estimate(&ins.case.truth[0]);
     let label = format!("{:.0}s_{}imu", t_end - imu[0].t, imu.len());
+    let flight = |kind: EngineKind, recording: Recording| {
+        let mut f = ins.filter(kind);
+        run_flight(&mut f, imu, gps, &gps_model, t_end, recording, &mut ()).unwrap()
+    };
+    let by_hand = |kind: EngineKind| {
+        let mut f = ins.filter(kind);
+        hand_loop(&mut f, imu, gps, &gps_model, t_end).unwrap()
+    };
+    // The hand loop does the runner's work: the same updates, to the same estimate.
+    for kind in [EngineKind::Ekf, EngineKind::Ukf] {
+        let run = flight(kind, Recording::Final);
+        let (innovations, x) = by_hand(kind);
+        assert_eq!(run.innovations.len(), innovations.len(), "{kind}: updates");
+        assert_eq!(
+            run.estimates.last().map(|e| e.x),
+            Some(x),
+            "{kind}: final estimate"
+        );
+    }
     let mut g = c.benchmark_group("rd08_flight");
     g.sample_size(10);
-    // `ekf`, `ukf`: `run_filter`, recording an estimate and its covariance at every IMU
-    // step; `…_unrecorded`: the same filter calls alone (`run_filter_unrecorded`).
-    g.bench_function(BenchmarkId::new("ekf", &label), |b| {
-        b.iter(|| {
-            let mut f = ins.scenario.build_filter_at(x0, imu[0].t).unwrap();
-            run_filter(&mut f, imu, gps, &gps_model, t_end).unwrap()
-        })
-    });
-    g.bench_function(BenchmarkId::new("ekf_unrecorded", &label), |b| {
-        b.iter(|| {
-            let mut f = ins.scenario.build_filter_at(x0, imu[0].t).unwrap();
-            run_filter_unrecorded(&mut f, imu, gps, &gps_model, t_end).unwrap()
-        })
-    });
-    g.bench_function(BenchmarkId::new("ukf", &label), |b| {
-        b.iter(|| {
-            let mut f = ins.ukf();
-            run_filter(&mut f, imu, gps, &gps_model, t_end).unwrap()
-        })
-    });
-    g.bench_function(BenchmarkId::new("ukf_unrecorded", &label), |b| {
-        b.iter(|| {
-            let mut f = ins.ukf();
-            run_filter_unrecorded(&mut f, imu, gps, &gps_model, t_end).unwrap()
-        })
-    });
+    // Per engine: `ekf`, `ukf` record an estimate and its covariance at every IMU step and
+    // time the filter calls (`Recording::Every(1)`); `…_unrecorded` keep the final estimate
+    // only (`Recording::Final`); `…_hand_loop` is the same filtering without the runner.
+    for kind in [EngineKind::Ekf, EngineKind::Ukf] {
+        let name = kind.name();
+        g.bench_function(BenchmarkId::new(name, &label), |b| {
+            b.iter(|| flight(kind, Recording::Every(1)))
+        });
+        g.bench_function(
+            BenchmarkId::new(format!("{name}_unrecorded"), &label),
+            |b| b.iter(|| flight(kind, Recording::Final)),
+        );
+        g.bench_function(BenchmarkId::new(format!("{name}_hand_loop"), &label), |b| {
+            b.iter(|| by_hand(kind))
+        });
+    }
     g.finish();
 }
 

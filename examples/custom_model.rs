@@ -1,8 +1,8 @@
 //! # Define your own model
 //!
 //! A complete, runnable guide: a new nonlinear process model and a new measurement model
-//! in a few dozen lines, checked by the conformance suite, filtered by the EKF, and judged
-//! against the simulated truth.
+//! in a few dozen lines, checked by the conformance suite, filtered through the framework's
+//! runner by an engine chosen by name, and judged against the simulated truth.
 //!
 //! The target flies at constant speed and constant turn rate (the "CTRV" model of tracking)
 //! with a slowly wandering speed and turn rate. A radar at the origin measures range and
@@ -11,21 +11,25 @@
 //! shows what happens without that override.
 //!
 //! ```text
-//! cargo run --example custom_model
+//! cargo run --example custom_model            # the EKF
+//! cargo run --example custom_model -- ukf     # or eskf: the same run, another engine
 //! ```
 //!
 //! What you write is only the two `impl` blocks below — `derivative` and `measure` are
 //! generic over [`Scalar`], so the same code gives values (with `f64`) and exact Jacobians
-//! (with dual numbers). No Jacobian is written by hand anywhere in this file.
-
+//! (with dual numbers). No Jacobian is written by hand anywhere in this file. The rest is
+//! the pipeline: a [`FilterBuilder`] describes the filter once, `build_named` makes the
+//! engine a configuration names, and [`run`] drives it over an [`InputStream`] (here an
+//! empty input on the filter's time grid) fusing a [`Stream`] of radar returns in time
+//! order.
 use std::f64::consts::PI;
 
 use fusekit::model::rk4_step;
+use fusekit::run::{run, InputStream, RunConfig, Stream};
 use fusekit::stats::chi2_mean_bounds;
 use fusekit::testing::{check_measurement_model, check_process_model, Tolerance};
 use fusekit::{
-    Continuous, Ekf, Euclidean, Filter, Kalman, MeasurementModel, ProcessModel, ProcessNoise,
-    Scalar,
+    Continuous, Euclidean, FilterBuilder, MeasurementModel, ProcessModel, ProcessNoise, Scalar,
 };
 use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 use rand::SeedableRng;
@@ -39,6 +43,7 @@ use rand_distr::{Distribution, StandardNormal};
 /// Constant turn rate and velocity. State x = [pₓ, p_y, v, ψ, ω]: position (m), speed
 /// (m/s), heading (rad, unwrapped), turn rate (rad/s). No control input (U = 0): speed and
 /// turn rate wander as random walks, which the process noise accounts for.
+#[derive(Debug, Clone)]
 struct ConstantTurn;
 
 impl ProcessModel<5, 0> for ConstantTurn {
@@ -64,6 +69,7 @@ impl ProcessModel<5, 0> for ConstantTurn {
 // ---------------------------------------------------------------------------------------
 
 /// Range (m) and bearing (rad, in (−π, π]) from a radar at `origin`.
+#[derive(Debug, Clone)]
 struct RangeBearing {
     origin: Vector2<f64>,
     sigma_range: f64,
@@ -131,6 +137,7 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
 
 /// One truth sample and the measurement taken there (if any).
 struct Sample {
+    t: f64,
     truth: SVector<f64, 5>,
     z: Option<Vector2<f64>>,
 }
@@ -151,13 +158,17 @@ fn simulate(radar: &RangeBearing, x0: SVector<f64, 5>, rng: &mut ChaCha8Rng) -> 
                 wrap(clean[1] + radar.sigma_bearing * gaussian(rng)),
             )
         });
-        out.push(Sample { truth: x, z });
+        out.push(Sample {
+            t: k as f64 * DT,
+            truth: x,
+            z,
+        });
     }
     out
 }
 
 // ---------------------------------------------------------------------------------------
-// 4. Filtering and scoring.
+// 4. Filtering through the runner, and scoring.
 // ---------------------------------------------------------------------------------------
 
 /// What one filter run measured.
@@ -167,43 +178,51 @@ struct Score {
     rms_heading: f64,
     mean_nis: f64,
     updates: usize,
-    /// Updates whose raw bearing difference |z_b − ẑ_b| exceeded π (a ±π crossing).
-    crossings: usize,
 }
 
-type Filter5 = Ekf<Continuous<ConstantTurn>, Euclidean, 5, 5, 0>;
+type Builder = FilterBuilder<Continuous<ConstantTurn>, Euclidean, 5, 5, 0>;
 
-fn run<H: MeasurementModel<5, 2>>(
-    mut ekf: Filter5,
-    sensor: &H,
+/// Filters the radar returns of `samples`, seen through `sensor`, with the engine named
+/// `engine`, and scores every estimate against the truth.
+fn track<H: MeasurementModel<5, 2>>(
+    builder: &Builder,
+    engine: &str,
+    sensor: H,
     samples: &[Sample],
-) -> Result<Score, fusekit::FilterError> {
+) -> Result<Score, Box<dyn std::error::Error>> {
+    // The filter's grid: the start and every truth time, with no input (U = 0) to hold.
+    let grid: Vec<f64> = std::iter::once(0.0)
+        .chain(samples.iter().map(|s| s.t))
+        .collect();
+    let inputs = InputStream::new(grid, vec![SVector::<f64, 0>::zeros(); samples.len()])?;
+    let (stamps, returns) = samples.iter().filter_map(|s| s.z.map(|z| (s.t, z))).unzip();
+    let mut radar = Stream::new("radar", sensor, stamps, returns)?;
+
+    let mut filter = builder.build_named(engine)?;
+    let record = run(
+        &mut filter,
+        &inputs,
+        &mut [&mut radar],
+        &RunConfig::default(),
+        &mut (),
+    )?;
+
+    // One estimate at the start, then one per truth sample (after its update, if any).
     let (mut se_pos, mut se_speed, mut se_heading) = (0.0, 0.0, 0.0);
-    let (mut nis_sum, mut updates, mut crossings) = (0.0, 0, 0);
-    for s in samples {
-        ekf.predict(&SVector::<f64, 0>::zeros(), DT)?;
-        if let Some(z) = &s.z {
-            let predicted = sensor.measure(&ekf.estimate());
-            if (z[1] - predicted[1]).abs() > PI {
-                crossings += 1;
-            }
-            let innovation = ekf.update(sensor, z)?;
-            nis_sum += innovation.nis;
-            updates += 1;
-        }
-        let e = ekf.estimate() - s.truth;
+    for (estimate, s) in record.estimates[1..].iter().zip(samples) {
+        let e = estimate.x - s.truth;
         se_pos += e[0] * e[0] + e[1] * e[1];
         se_speed += e[2] * e[2];
         se_heading += wrap(e[3]).powi(2);
     }
     let n = samples.len() as f64;
+    let nis = record.streams[0].accepted_nis();
     Ok(Score {
         rms_position: (se_pos / n).sqrt(),
         rms_speed: (se_speed / n).sqrt(),
         rms_heading: (se_heading / n).sqrt(),
-        mean_nis: nis_sum / updates as f64,
-        updates,
-        crossings,
+        mean_nis: nis.iter().sum::<f64>() / nis.len() as f64,
+        updates: record.streams[0].innovations.len(),
     })
 }
 
@@ -242,32 +261,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let truth0 = SVector::<f64, 5>::from_column_slice(&[300.0, 0.0, 15.0, PI / 2.0, 0.05]);
     let samples = simulate(&radar, truth0, &mut rng);
 
-    // The filter: RK4 propagation, Φ = I + FΔT, process noise Q = Q_c ΔT on v and ω; the
-    // initial estimate is drawn from the initial covariance.
+    // The filter, described once for every engine: RK4 propagation, process noise
+    // Q = Q_c ΔT on v and ω; the initial estimate is drawn from the initial covariance.
     let sigma0 = [20.0, 20.0, 2.0, 0.1, 0.01];
     let p0 = SMatrix::<f64, 5, 5>::from_diagonal(&SVector::from_fn(|i, _| sigma0[i].powi(2)));
     let x0 = truth0 + SVector::<f64, 5>::from_fn(|i, _| sigma0[i] * gaussian(&mut rng));
     let qc = SMatrix::<f64, 5, 5>::from_diagonal(&SVector::from_column_slice(&[
         0.0, 0.0, Q_SPEED, 0.0, Q_TURN,
     ]));
-    let make_ekf = || {
-        Kalman::ekf(
-            Continuous::new(ConstantTurn),
-            Euclidean,
-            x0,
-            p0,
-            ProcessNoise::additive(qc),
-            0.0,
-        )
-    };
+    let builder = FilterBuilder::new(Continuous::new(ConstantTurn), Euclidean)
+        .initial(x0, p0)
+        .noise(ProcessNoise::additive(qc));
+    // The engine is a name, as a configuration file or a command-line flag gives it.
+    let engine = std::env::args().nth(1).unwrap_or_else(|| "ekf".into());
 
-    let score = run(make_ekf()?, &radar, &samples)?;
+    let score = track(&builder, &engine, radar.clone(), &samples)?;
+    let crossings = samples
+        .iter()
+        .filter_map(|s| s.z)
+        .collect::<Vec<_>>()
+        .windows(2)
+        .filter(|w| (w[1][1] - w[0][1]).abs() > PI)
+        .count();
     let (lo, hi) = chi2_mean_bounds(0.95, 2, score.updates);
     println!(
-        "EKF, {:.0} s, {} range/bearing updates ({} across the ±π bearing cut):",
+        "{}, {:.0} s, {} range/bearing updates ({crossings} across the ±π bearing cut):",
+        engine.to_uppercase(),
         STEPS as f64 * DT,
         score.updates,
-        score.crossings
     );
     println!(
         "  RMS error: position {:.2} m, speed {:.3} m/s, heading {:.3}°",
@@ -289,7 +310,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
 
     // The same run with the default residual z − ẑ.
-    match run(make_ekf()?, &UnwrappedRangeBearing(&radar), &samples) {
+    match track(&builder, &engine, UnwrappedRangeBearing(&radar), &samples) {
         Ok(s) => println!(
             "without the bearing wrap: RMS position {:.1} m, average NIS {:.3e}",
             s.rms_position, s.mean_nis

@@ -9,24 +9,29 @@
 //! ```
 
 use fusekit::backend::{Backend, Faer, NalgebraFixed};
-use fusekit::{FilterError, MonteCarlo};
+use fusekit::run::Recording;
+use fusekit::{Engine, MonteCarlo};
+use fusekit_models::rd08::{run_flight, CaseError, Rd08Case, Scenario};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{run_filter, InsFilter, Rd08Case, Scenario};
 
-fn flight<B: Backend>(
-    scenario: &Scenario,
-    case: &Rd08Case,
-    backend: B,
-) -> Result<f64, FilterError> {
+fn flight<B: Backend>(scenario: &Scenario, case: &Rd08Case, backend: B) -> Result<f64, CaseError> {
     let imu = &case.log.imu;
     let x0 = scenario.initial_estimate(&case.truth[0]);
     let gps = scenario.gps_model();
     let t_end = imu.last().map_or(0.0, |s| s.t);
-    let InsFilter::Ekf(f) = scenario.build_filter_at(x0, imu[0].t)? else {
+    let Engine::Ekf(f) = scenario.build_filter_at(x0, imu[0].t)? else {
         unreachable!("the default scenario runs the EKF")
     };
     let mut f = f.with_backend(backend);
-    let run = run_filter(&mut f, imu, Some(&case.log.gps), &gps, t_end)?;
+    let run = run_flight(
+        &mut f,
+        imu,
+        &case.log.gps,
+        &gps,
+        t_end,
+        Recording::Every(1),
+        &mut (),
+    )?;
     Ok(run.wall_time_s)
 }
 

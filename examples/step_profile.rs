@@ -14,9 +14,11 @@
 //! callgrind_annotate cg.0 | head; callgrind_annotate cg.1 | head   # (total₁ − total₀) / 2000
 //! ```
 
-use fusekit::Filter;
+use fusekit::run::Recording;
+use fusekit::{EngineKind, Filter};
+use fusekit_models::rd08::imu::imu_input;
+use fusekit_models::rd08::{run_flight, Scenario};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::scenario::{imu_input, run_filter, EngineKind, Scenario};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -39,16 +41,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let k = 1000;
     let mut filter =
         scenario.build_filter_at(scenario.initial_estimate(&case.truth[0]), imu[0].t)?;
-    run_filter(
+    // The runner refuses fixes outside its span: those of the warm-up only.
+    let gps = &case.log.gps;
+    let warm_up = &gps[..gps.partition_point(|f| f.t <= imu[k].t + 1e-9)];
+    run_flight(
         &mut filter,
         imu,
-        Some(&case.log.gps),
+        warm_up,
         &scenario.gps_model(),
         imu[k].t,
+        Recording::Final,
+        &mut (),
     )?;
     let update = args.next().is_some_and(|a| a == "update");
     let u = imu_input(&imu[k], &imu[k + 1]);
-    let z = match case.log.gps.iter().find(|f| f.t > imu[k].t) {
+    let z = match gps.iter().find(|f| f.t > imu[k].t) {
         Some(fix) => nalgebra::Vector3::new(fix.lat, fix.lon, fix.h),
         None if update => return Err("no GPS fix after the warm-up".into()),
         None => nalgebra::Vector3::zeros(),
