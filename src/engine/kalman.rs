@@ -79,8 +79,7 @@ where
         noise: ProcessNoise<U, D>,
         t0: f64,
     ) -> Result<Self> {
-        check_finite("initial state", x0.as_slice())?;
-        check_finite("initial covariance", p0.as_slice())?;
+        // A non-finite x₀ or P₀ makes the ambient P₀ non-finite: refused by `with_chart`.
         let ambient = ambient_covariance(&space, &x0, &p0);
         Self::with_chart(propagator, space, Euclidean, x0, ambient, noise, t0)
     }
