@@ -37,8 +37,8 @@ use fusekit::model::{euler_step, rk4_step};
 use fusekit::run::{self, Estimate, InputStream, MeasurementSource, RunConfig, RunError, Stream};
 use fusekit::sim::{gaussian, measurement_stream, noisy_inputs, propagate_truth, stamps};
 use fusekit::{
-    Continuous, Engine, Filter, FilterBuilder, FilterError, MeasurementModel, ProcessModel,
-    ProcessNoise, Propagator, Scalar, Transition,
+    Continuous, Engine, Filter, FilterBuilder, FilterError, InputNoiseScaling, MeasurementModel,
+    ProcessModel, ProcessNoise, Propagator, Scalar, Transition,
 };
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 use rand::SeedableRng;
@@ -67,14 +67,19 @@ pub type AhrsEngine = Engine<Continuous<Attitude>, AhrsSpace, N, D, U>;
 
 /// Strapdown attitude kinematics driven by a biased gyro: `q̇ = ½ q ⊗ (ω̃ − b_g)`,
 /// `ḃ_g = 0` (Groves, *Principles of GNSS, Inertial and Multisensor Integrated Navigation
-/// Systems*, 2nd ed., §2.2.5 and §5.3; the bias is a random walk, its noise in the
+/// Systems*, 2nd ed., ch. 2 and 5; the bias is a random walk, its noise in the
 /// process noise).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Attitude;
 
 impl ProcessModel<N, U> for Attitude {
     #[inline(always)]
-    fn derivative<S: Scalar>(&self, x: &SVector<S, N>, u: &SVector<S, U>, _t: f64) -> SVector<S, N> {
+    fn derivative<S: Scalar>(
+        &self,
+        x: &SVector<S, N>,
+        u: &SVector<S, U>,
+        _t: f64,
+    ) -> SVector<S, N> {
         let w = Vector3::new(u[0] - x[4], u[1] - x[5], u[2] - x[6]);
         let q_dot = quat_mul_pure(&Vector4::new(x[0], x[1], x[2], x[3]), &w);
         let mut dx = SVector::<S, N>::zeros();
@@ -96,7 +101,7 @@ pub fn body_of<S: Scalar>(x: &SVector<S, N>, v: &Vector3<f64>) -> Vector3<S> {
 }
 
 /// The accelerometer of a body that rotates about a fixed point at its sensor: the specific
-/// force is `f_b = Cᵀ(−g_n)`, `g_n = [0, 0, g]` in NED, exactly (Groves §2.4.7).
+/// force is `f_b = Cᵀ(−g_n)`, `g_n = [0, 0, g]` in NED, exactly (Groves ch. 2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Accelerometer {
     /// Gravity (m/s²).
@@ -133,64 +138,70 @@ impl MeasurementModel<N, 3> for Magnetometer {
     }
 }
 
-/// The sensors: rates, clocks and noise.
+/// The sensors' noise.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Sensors {
-    /// Gyro (and filter) rate (Hz).
-    pub gyro_rate_hz: f64,
     /// Gyro angle random walk (rad/√s): the density of its white rate noise.
     pub gyro_arw: f64,
     /// Gyro bias random walk (rad/s/√s).
     pub gyro_bias_walk: f64,
     /// The accelerometer.
     pub accelerometer: Accelerometer,
-    /// Accelerometer rate (Hz) and clock offset (s).
-    pub accelerometer_clock: (f64, f64),
     /// The magnetometer.
     pub magnetometer: Magnetometer,
-    /// Magnetometer rate (Hz) and clock offset (s).
-    pub magnetometer_clock: (f64, f64),
 }
 
 impl Default for Sensors {
-    /// A MEMS-grade unit: 0.15°/s per gyro sample, 3 mg accelerometer noise, a 2 mG
-    /// magnetometer in a mid-latitude field (dip 62°).
+    /// A MEMS-grade unit: 0.16°/s per 200 Hz gyro sample, 3 mg accelerometer noise, a
+    /// 2 mG magnetometer in a mid-latitude field (dip 62°).
     fn default() -> Self {
         Self {
-            gyro_rate_hz: 200.0,
             gyro_arw: 2e-4,
             gyro_bias_walk: 1e-4,
-            accelerometer: Accelerometer { gravity: 9.81, sigma: 0.03 },
-            accelerometer_clock: (200.0, 0.0),
-            magnetometer: Magnetometer { field: [0.22, 0.0, 0.42], sigma: 0.002 },
-            magnetometer_clock: (20.0, 0.013),
+            accelerometer: Accelerometer {
+                gravity: 9.81,
+                sigma: 0.03,
+            },
+            magnetometer: Magnetometer {
+                field: [0.22, 0.0, 0.42],
+                sigma: 0.002,
+            },
         }
     }
 }
 
 impl Sensors {
-    /// The gyro's per-sample noise variance (rad/s)², `ARW² / Δt`: the white noise of a
-    /// rate integrated over each sample interval (Groves §4.4.3).
-    pub fn gyro_variance(&self) -> f64 {
-        self.gyro_arw.powi(2) * self.gyro_rate_hz
+    /// The process noise: the gyro's white noise through the input and the bias random
+    /// walk as a density on the bias block of the tangent space (Groves ch. 14:
+    /// `Q = S Δt` for each).
+    ///
+    /// The gyro noise enters as its density `ARW²` with `Q = C W Cᵀ Δt`
+    /// ([`InputNoiseScaling::Dt`]), not as the per-sample variance with `Q = C W Cᵀ Δt²`
+    /// (the same `Q` over a whole gyro interval): the runner splits an interval at every
+    /// magnetometer stamp inside it, and per-sample variances would give the two parts
+    /// `σ²(Δt₁² + Δt₂²)` instead of the interval's `σ²Δt²`, the density `S (Δt₁ + Δt₂)`
+    /// exactly that (over the example's 100 runs: ANEES 5.98 against 5.90, the attitude
+    /// block's 3.00 against 2.96).
+    pub fn process_noise(&self) -> ProcessNoise<U, D> {
+        ProcessNoise::from_inputs(SMatrix::from_diagonal_element(self.gyro_arw.powi(2)))
+            .with_scaling(InputNoiseScaling::Dt)
+            .with_additive_density(self.bias_walk())
     }
 
-    /// The process noise: the gyro's white noise through the input and the bias random
-    /// walk as a density on the bias block of the tangent space (Groves §14.2.6).
-    pub fn process_noise(&self) -> ProcessNoise<U, D> {
-        let mut walk = SMatrix::<f64, D, D>::zeros();
+    /// The bias random walk's density in the tangent space: `(rad/s)²/s` on the bias block.
+    pub fn bias_walk(&self) -> SMatrix<f64, D, D> {
+        let mut density = SMatrix::<f64, D, D>::zeros();
         for i in 3..D {
-            walk[(i, i)] = self.gyro_bias_walk.powi(2);
+            density[(i, i)] = self.gyro_bias_walk.powi(2);
         }
-        ProcessNoise::from_inputs(SMatrix::from_diagonal_element(self.gyro_variance()))
-            .with_additive_density(walk)
+        density
     }
 }
 
 /// `P₀` in the tangent space: attitude σ (rad) about each body axis, gyro-bias σ (rad/s).
 pub fn initial_covariance(attitude_sigma: f64, bias_sigma: f64) -> SMatrix<f64, D, D> {
-    let s = [attitude_sigma, attitude_sigma, attitude_sigma, bias_sigma, bias_sigma, bias_sigma];
-    SMatrix::from_diagonal(&SVector::from_fn(|i, _| s[i] * s[i]))
+    let sigma = |i: usize| if i < 3 { attitude_sigma } else { bias_sigma };
+    SMatrix::from_diagonal(&SVector::from_fn(|i, _| sigma(i).powi(2)))
 }
 
 /// Every engine on the AHRS from one estimate, one tangent `P₀` and the sensors' noise.
@@ -199,6 +210,10 @@ pub fn builder(sensors: &Sensors, x0: SVector<f64, N>, p0: SMatrix<f64, D, D>) -
         .initial(x0, p0)
         .noise(sensors.process_noise())
 }
+
+// ---------------------------------------------------------------------------------------
+// Evaluation, and the truth and sensor simulation
+// ---------------------------------------------------------------------------------------
 
 /// The blocks of the tangent space the evaluation reports on.
 pub fn blocks() -> [Block; 2] {
@@ -211,9 +226,36 @@ pub fn attitude_error_deg(truth: &SVector<f64, N>, estimate: &SVector<f64, N>) -
     e.fixed_rows::<3>(0).norm().to_degrees()
 }
 
-// ---------------------------------------------------------------------------------------
-// The truth and sensor simulation
-// ---------------------------------------------------------------------------------------
+/// When the sensors sample: rates (Hz) and clock offsets (s) from the start.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Clocks {
+    /// Gyro (and filter) rate (Hz): the input grid starts at 0.
+    pub gyro_hz: f64,
+    /// Accelerometer rate (Hz) and offset (s).
+    pub accelerometer: (f64, f64),
+    /// Magnetometer rate (Hz) and offset (s).
+    pub magnetometer: (f64, f64),
+}
+
+impl Default for Clocks {
+    /// The gyro and the accelerometer at 200 Hz on one clock, the magnetometer at 20 Hz
+    /// 13 ms off it (its samples fall between gyro samples).
+    fn default() -> Self {
+        Self {
+            gyro_hz: 200.0,
+            accelerometer: (200.0, 0.0),
+            magnetometer: (20.0, 0.013),
+        }
+    }
+}
+
+impl Sensors {
+    /// The gyro's per-sample noise variance (rad/s)² at `rate_hz`, `ARW² / Δt`: the white
+    /// noise of a rate integrated over each sample interval (Groves ch. 4).
+    pub fn gyro_variance(&self, rate_hz: f64) -> f64 {
+        self.gyro_arw.powi(2) * rate_hz
+    }
+}
 
 /// The body's angular rate, `ωᵢ(t) = Aᵢ sin(2π fᵢ t + φᵢ)` about each body axis: the body
 /// tumbles through every attitude, so roll, pitch, heading and all three biases are
@@ -248,9 +290,10 @@ impl Motion {
     }
 
     /// The mean rate over `[t0, t1]`: what an integrating gyro reports for the interval
-    /// (its angle increment over the interval's length; Groves §4.1.6). A rate sampled at
+    /// (its angle increment over the interval's length; Groves ch. 4). A rate sampled at
     /// `t0` and held would be off by `½ ω̇ Δt` all interval long, a systematic error the
-    /// filter's white gyro noise does not model.
+    /// filter's white gyro noise does not model (over the example's 100 runs: ANEES 31
+    /// against 5.9, every engine).
     pub fn mean_rate(&self, t0: f64, t1: f64) -> Vector3<f64> {
         Vector3::from_fn(|i, _| {
             let w = 2.0 * std::f64::consts::PI * self.frequency_hz[i];
@@ -263,7 +306,12 @@ impl Motion {
 /// The truth's own dynamics: `q̇ = ½ q ⊗ ω(t)` with the continuous rate, `ḃ_g = 0` (the
 /// bias walks by [`propagate_truth`]'s noise between steps).
 impl ProcessModel<N, 0> for Motion {
-    fn derivative<S: Scalar>(&self, x: &SVector<S, N>, _u: &SVector<S, 0>, t: f64) -> SVector<S, N> {
+    fn derivative<S: Scalar>(
+        &self,
+        x: &SVector<S, N>,
+        _u: &SVector<S, 0>,
+        t: f64,
+    ) -> SVector<S, N> {
         let w = self.rate(t).map(S::from_f64);
         let q_dot = quat_mul_pure(&Vector4::new(x[0], x[1], x[2], x[3]), &w);
         SVector::from_fn(|i, _| if i < 4 { q_dot[i] * 0.5 } else { S::zero() })
@@ -279,12 +327,24 @@ pub struct Truth(pub Motion);
 const TRUTH_STEP: f64 = 1e-3;
 
 impl Propagator<N, 0> for Truth {
-    fn propagate<S: Scalar>(&self, x: &SVector<S, N>, u: &SVector<S, 0>, t: f64, dt: f64) -> SVector<S, N> {
+    fn propagate<S: Scalar>(
+        &self,
+        x: &SVector<S, N>,
+        u: &SVector<S, 0>,
+        t: f64,
+        dt: f64,
+    ) -> SVector<S, N> {
         let steps = (dt / TRUTH_STEP).ceil().max(1.0) as usize;
         let h = dt / steps as f64;
         (0..steps).fold(*x, |x, k| rk4_step(&self.0, &x, u, t + k as f64 * h, h))
     }
-    fn linearization_map<S: Scalar>(&self, x: &SVector<S, N>, u: &SVector<S, 0>, t: f64, dt: f64) -> SVector<S, N> {
+    fn linearization_map<S: Scalar>(
+        &self,
+        x: &SVector<S, N>,
+        u: &SVector<S, 0>,
+        t: f64,
+        dt: f64,
+    ) -> SVector<S, N> {
         euler_step(&self.0, x, u, t, dt)
     }
     fn transition(&self) -> Transition {
@@ -295,8 +355,10 @@ impl Propagator<N, 0> for Truth {
 /// A simulated case's configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Ahrs {
-    /// The sensors.
+    /// The sensors' noise.
     pub sensors: Sensors,
+    /// Their sampling.
+    pub clocks: Clocks,
     /// The body's motion.
     pub motion: Motion,
     /// Duration (s).
@@ -316,6 +378,7 @@ impl Default for Ahrs {
         let q = fusekit::manifold::quat_exp(&Vector3::new(0.1, -0.2, 0.7));
         Self {
             sensors: Sensors::default(),
+            clocks: Clocks::default(),
             motion: Motion::default(),
             duration_s: 60.0,
             x0: SVector::from_column_slice(&[q[0], q[1], q[2], q[3], 0.008, -0.006, 0.004]),
@@ -376,28 +439,37 @@ impl Ahrs {
     pub fn case(&self, seed: u64) -> Result<Case, FilterError> {
         let s = &self.sensors;
         let space = AhrsSpace::default();
-        let grid = stamps(s.gyro_rate_hz, 0.0, 0.0, self.duration_s)?;
+        let grid = stamps(self.clocks.gyro_hz, 0.0, 0.0, self.duration_s)?;
         let steps = grid.len().saturating_sub(1);
-        let invalid = |e: run::StreamError| FilterError::InvalidConfig { what: e.to_string() };
-        let no_input = InputStream::new(grid.clone(), vec![SVector::<f64, 0>::zeros(); steps]).map_err(invalid)?;
-        let mut walk = SMatrix::<f64, D, D>::zeros();
-        for i in 3..D {
-            walk[(i, i)] = s.gyro_bias_walk.powi(2);
-        }
+        let invalid = |e: run::StreamError| FilterError::InvalidConfig {
+            what: e.to_string(),
+        };
+        let no_input = InputStream::new(grid.clone(), vec![SVector::<f64, 0>::zeros(); steps])
+            .map_err(invalid)?;
         let mut r = rng(seed, Draw::BiasWalk);
-        let truth = propagate_truth(&Truth(self.motion), &space, self.x0, &no_input, Some(&walk), &mut r)?;
+        let truth = propagate_truth(
+            &Truth(self.motion),
+            &space,
+            self.x0,
+            &no_input,
+            Some(&s.bias_walk()),
+            &mut r,
+        )?;
         let true_gyro: Vec<SVector<f64, U>> = (0..steps)
-            .map(|k| self.motion.mean_rate(grid[k], grid[k + 1]) + truth[k].fixed_rows::<3>(GYRO_BIAS))
+            .map(|k| {
+                self.motion.mean_rate(grid[k], grid[k + 1]) + truth[k].fixed_rows::<3>(GYRO_BIAS)
+            })
             .collect();
         let true_gyro = InputStream::new(grid.clone(), true_gyro).map_err(invalid)?;
-        let w = SMatrix::<f64, U, U>::from_diagonal_element(s.gyro_variance());
+        let w = SMatrix::<f64, U, U>::from_diagonal_element(s.gyro_variance(self.clocks.gyro_hz));
         let inputs = noisy_inputs(&true_gyro, &w, &mut rng(seed, Draw::Gyro))?;
         let at = |t: f64| truth_at(&self.motion, &grid, &truth, t);
-        let (rate, offset) = s.accelerometer_clock;
+        let (rate, offset) = self.clocks.accelerometer;
         let times = stamps(rate, offset, 0.0, self.duration_s)?;
         let mut r = rng(seed, Draw::Accelerometer);
-        let accelerometer = measurement_stream("accelerometer", s.accelerometer, times, at, &mut r)?;
-        let (rate, offset) = s.magnetometer_clock;
+        let accelerometer =
+            measurement_stream("accelerometer", s.accelerometer, times, at, &mut r)?;
+        let (rate, offset) = self.clocks.magnetometer;
         let times = stamps(rate, offset, 0.0, self.duration_s)?;
         let mut r = rng(seed, Draw::Magnetometer);
         let magnetometer = measurement_stream("magnetometer", s.magnetometer, times, at, &mut r)?;
@@ -418,7 +490,10 @@ impl Ahrs {
 /// The true state at any `t` of the span: the grid's state before `t`, propagated by the
 /// truth's own integrator (the bias held, as the gyro saw it).
 fn truth_at(motion: &Motion, grid: &[f64], truth: &[SVector<f64, N>], t: f64) -> SVector<f64, N> {
-    let k = grid.partition_point(|&g| g <= t + 1e-12).saturating_sub(1).min(truth.len() - 1);
+    let k = grid
+        .partition_point(|&g| g <= t + 1e-12)
+        .saturating_sub(1)
+        .min(truth.len() - 1);
     let dt = t - grid[k];
     if dt <= 1e-12 {
         return truth[k];

@@ -3,6 +3,7 @@
 //! ([`rd08`]) on the framework's pipeline.
 #![deny(missing_docs)]
 
+pub mod ahrs;
 pub mod atmosphere;
 pub mod campaign;
 pub mod earth;
