@@ -426,7 +426,7 @@ where
     let pi = SMatrix::<f64, N, N>::identity() - e * j;
     let missing = symmetrize(&(pi * pi.transpose()));
     let weight: f64 = missing.diagonal().sum();
-    if !(weight > 0.0) {
+    if weight.is_nan() || weight <= 0.0 {
         return tangent_part;
     }
     let s = missing

@@ -10,7 +10,7 @@ use fusekit::stats::chi2_mean_bounds;
 use fusekit::testing::{
     check_measurement_model, check_process_model, check_state_space, Tolerance,
 };
-use fusekit::{Continuous, EngineKind, Filter, FilterError, Kalman, MeasurementModel, Smoother};
+use fusekit::{Continuous, EngineKind, Filter, Kalman, MeasurementModel, Smoother};
 use fusekit_models::ahrs::{
     attitude_error_deg, blocks, Accelerometer, Ahrs, AhrsSpace, Attitude, Case, Magnetometer,
     Motion, Sensors, D, N,
@@ -300,66 +300,45 @@ fn worst_attitude_error(case: &Case, estimates: &[run::Estimate<N, D>]) -> f64 {
 
 /// The additive EKF from the singular `E P₀ Eᵀ`: the same uncertainty as the tangent `P₀`,
 /// but no process noise or measurement ever reaches the quaternion's norm direction (both
-/// act through the tangent directions). The filter runs; its RTS smoother inverts the
-/// predicted covariance along that direction, and used to return garbage (a 150° attitude
-/// error) without a word. It must now refuse. The builder's ambient `P₀`, which gives the
-/// norm direction a variance of its own, must smooth, with a small error.
-///
-/// The first accelerometer sample arrives one gyro interval after the start, so the first
-/// predict propagates `P₀` itself (see the ignored test below for an update first).
+/// act through the tangent directions). Its RTS smoother used to invert the predicted
+/// covariance along that direction in ambient coordinates and returned garbage (a 150°
+/// attitude error at t = 0) without a word; it now smooths in the tangent space, where
+/// that direction does not exist, and must come as close to the truth as from the
+/// builder's `P₀` (which gives the norm a variance of its own) — with the first
+/// accelerometer sample one gyro interval after the start (the first predict propagates
+/// `P₀` itself) and with one at the start (a 5° correction first).
 #[test]
-fn additive_ekf_smoother_refuses_a_singular_ambient_p0_and_the_builder_smooths() {
-    let mut ahrs = Ahrs {
-        duration_s: 4.0,
-        ..Ahrs::default()
-    };
-    ahrs.clocks.accelerometer.1 = 1.0 / ahrs.clocks.gyro_hz;
-    let mut case = ahrs.case(11).unwrap();
+fn additive_ekf_smoother_with_a_singular_ambient_p0_smooths_like_the_builders() {
+    for late_start in [true, false] {
+        let mut ahrs = Ahrs {
+            duration_s: 4.0,
+            ..Ahrs::default()
+        };
+        if late_start {
+            ahrs.clocks.accelerometer.1 = 1.0 / ahrs.clocks.gyro_hz;
+        }
+        let mut case = ahrs.case(11).unwrap();
 
-    let mut ekf = singular_ekf(&case);
-    let record = case.fly(&mut ekf, &RunConfig::default()).unwrap();
-    let truth = case.truth_at(ekf.time());
-    assert!(
-        attitude_error_deg(&truth, &ekf.estimate()) < 0.5,
-        "the filter itself runs fine"
-    );
-    match run::smooth(&ekf, &record.estimates, 1e-9) {
-        Err(FilterError::IllConditioned {
-            ratio, threshold, ..
-        }) => assert!(ratio < threshold),
-        Err(other) => panic!("expected IllConditioned, got {other}"),
-        Ok(smoothed) => panic!(
-            "the smoother accepted a singular P_p (worst attitude error {:.1}°)",
-            worst_attitude_error(&case, &smoothed)
-        ),
-    }
+        let mut singular = singular_ekf(&case);
+        let record = case.fly(&mut singular, &RunConfig::default()).unwrap();
+        let truth = case.truth_at(singular.time());
+        assert!(attitude_error_deg(&truth, &singular.estimate()) < 0.5);
+        let from_singular = run::smooth(&singular, &record.estimates, 1e-9).unwrap();
 
-    let mut ekf = case.builder().smoothing(true).ekf().unwrap();
-    let record = case.fly(&mut ekf, &RunConfig::default()).unwrap();
-    let smoothed = run::smooth(&ekf, &record.estimates, 1e-9).unwrap();
-    assert_eq!(smoothed.len(), record.estimates.len());
-    // The smoothed attitude σ is 0.02–0.05° here; the filter started ~5° off.
-    let worst = worst_attitude_error(&case, &smoothed);
-    assert!(worst < 0.5, "worst smoothed attitude error {worst:.3}°");
-}
-
-/// The same singular `P₀` with an accelerometer sample at the start: the update at t = 0
-/// (a 5° correction) leaves `P` singular along the old norm direction while the state,
-/// renormalised, has a new one, so the predicted covariances are near-singular (their
-/// smallest conditional-variance ratio 3e-9, against ≥ 1.6e-4 from the builder's `P₀`)
-/// but pass the smoother's 1e-10 check, and the smoothed attitude at t = 0 is 1.4° off
-/// (0.04° from the builder's `P₀`).
-#[test]
-#[ignore = "gap in the smoother's conditioning check (src/engine/smoother.rs): not caught after an update at the start"]
-fn additive_ekf_smoother_with_a_singular_p0_and_an_update_at_the_start() {
-    let mut case = case(4.0, 11);
-    let mut ekf = singular_ekf(&case);
-    let record = case.fly(&mut ekf, &RunConfig::default()).unwrap();
-    if let Ok(smoothed) = run::smooth(&ekf, &record.estimates, 1e-9) {
-        let worst = worst_attitude_error(&case, &smoothed);
+        let mut ekf = case.builder().smoothing(true).ekf().unwrap();
+        let record = case.fly(&mut ekf, &RunConfig::default()).unwrap();
+        let smoothed = run::smooth(&ekf, &record.estimates, 1e-9).unwrap();
+        assert_eq!(smoothed.len(), record.estimates.len());
+        // The smoothed attitude σ is 0.02–0.05° here; the filter started ~5° off. The two
+        // P₀ differ only along the norm, which the tangent-space recursion never reads.
+        let (worst_singular, worst) = (
+            worst_attitude_error(&case, &from_singular),
+            worst_attitude_error(&case, &smoothed),
+        );
+        assert!(worst < 0.5, "worst smoothed attitude error {worst:.3}°");
         assert!(
-            worst < 0.5,
-            "silently wrong: worst smoothed attitude error {worst:.2}°"
+            (worst_singular - worst).abs() < 0.01,
+            "late start {late_start}: {worst_singular:.4}° vs {worst:.4}°"
         );
     }
 }

@@ -636,7 +636,64 @@ fn the_engines_use_the_state_and_time_dependent_input_noise() {
         loud.predict(&u, 0.01).unwrap();
         // The velocity variance grows by W ΔT² (the default scaling): 1e-8, then 4e-8.
         let grow = |f: &fusekit::Engine<_, _, 2, 2, 1>| f.covariance()[(1, 1)] - 1e-6;
-        assert!((grow(&quiet) - 1e-8).abs() < 1e-15, "{kind}: {}", grow(&quiet));
-        assert!((grow(&loud) - 4e-8).abs() < 1e-15, "{kind}: {}", grow(&loud));
+        assert!(
+            (grow(&quiet) - 1e-8).abs() < 1e-15,
+            "{kind}: {}",
+            grow(&quiet)
+        );
+        assert!(
+            (grow(&loud) - 4e-8).abs() < 1e-15,
+            "{kind}: {}",
+            grow(&loud)
+        );
+    }
+}
+
+/// A predicted covariance that is positive definite only in name: two states whose
+/// difference is known to 3e-7 of their spread (`P₀ = [[1, 1], [1, 1 + 1e-13]]`), a
+/// model that never decorrelates them. Cholesky succeeds, but the gain would amplify
+/// round-off by ~1e13: the smoother refuses, naming the time.
+#[test]
+fn the_smoother_refuses_a_numerically_singular_predicted_covariance() {
+    #[derive(Clone)]
+    struct Still;
+    impl ProcessModel<2, 1> for Still {
+        fn derivative<S: Scalar>(
+            &self,
+            x: &SVector<S, 2>,
+            _u: &SVector<S, 1>,
+            _t: f64,
+        ) -> SVector<S, 2> {
+            *x * S::from_f64(0.0)
+        }
+    }
+    let p0 = SMatrix::<f64, 2, 2>::new(1.0, 1.0, 1.0, 1.0 + 1e-13);
+    for kind in EngineKind::ALL {
+        let mut filter = FilterBuilder::new(Continuous::new(Still), Euclidean)
+            .initial(SVector::zeros(), p0)
+            .noise(ProcessNoise::additive(SMatrix::zeros()))
+            .smoothing(true)
+            .build(kind)
+            .unwrap();
+        let record = run(
+            &mut filter,
+            &grid3(),
+            &mut [],
+            &RunConfig::default(),
+            &mut (),
+        )
+        .unwrap();
+        match smooth(&filter, &record.estimates, 1e-9) {
+            Err(FilterError::IllConditioned {
+                t,
+                ratio,
+                threshold,
+                ..
+            }) => {
+                assert_eq!(t, 3.0, "{kind}: the last step is the first one smoothed");
+                assert!(ratio < 1e-12 && ratio < threshold, "{kind}: {ratio}");
+            }
+            other => panic!("{kind}: expected IllConditioned, got {other:?}"),
+        }
     }
 }

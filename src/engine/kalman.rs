@@ -428,15 +428,52 @@ where
         self.history = on.then(Vec::new);
     }
 
-    /// The RTS smoother (in the engine's chart: ambient for the EKF, tangent for the ESKF).
+    /// The RTS smoother, in the model's tangent space for every engine: the error-state
+    /// EKF's own chart, and for the additive EKF on a manifold each recorded covariance read
+    /// in the tangent space at its own point (`J P Jᵀ`, the cross-covariance
+    /// `J(x_f) C J(x_p)ᵀ`). The ambient chart carries directions the state space does not
+    /// have (a quaternion's norm), whose variance nothing but `P₀` sets: inverting a
+    /// predicted covariance along them turns round-off into the correction (a singular
+    /// `P₀ = E P Eᵀ` smoothed in ambient coordinates gave a 150° attitude error at t = 0).
+    /// On a Euclidean model the two are the same recursion.
     fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {
         let history = self.history.as_deref().unwrap_or(&[]);
+        if C::EUCLIDEAN && !Sp::EUCLIDEAN {
+            let tangent: Vec<PredictRecord<N, D>> = history
+                .iter()
+                .map(|r| {
+                    let jf: SMatrix<f64, D, K> =
+                        chart_jacobian(&self.chart, &self.space, &r.x_filtered);
+                    let jp: SMatrix<f64, D, K> =
+                        chart_jacobian(&self.chart, &self.space, &r.x_predicted);
+                    PredictRecord {
+                        t0: r.t0,
+                        x_filtered: r.x_filtered,
+                        p_filtered: symmetrize(&sparse_sandwich(&jf, &r.p_filtered)),
+                        cross: jf * r.cross * jp.transpose(),
+                        t1: r.t1,
+                        x_predicted: r.x_predicted,
+                        p_predicted: symmetrize(&sparse_sandwich(&jp, &r.p_predicted)),
+                    }
+                })
+                .collect();
+            let last = tangent_covariance(&self.chart, &self.space, &self.x, &self.p);
+            let smoothed = rts(&self.space, &tangent, (self.t, self.x, last))?;
+            return Ok(smoothed
+                .into_iter()
+                .map(|(t, mut x, p)| {
+                    if self.config.normalization != Normalization::Never {
+                        self.space.normalize(&mut x);
+                    }
+                    SmoothedEstimate { t, x, p }
+                })
+                .collect());
+        }
         let smoothed = rts(&self.chart, history, (self.t, self.x, self.p))?;
         Ok(smoothed
             .into_iter()
             .map(|(t, mut x, p)| {
                 let p = tangent_covariance(&self.chart, &self.space, &x, &p);
-                // The additive correction leaves the manifold (|q| ≠ 1), as an update does.
                 if self.config.normalization != Normalization::Never {
                     self.space.normalize(&mut x);
                 }

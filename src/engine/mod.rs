@@ -166,10 +166,15 @@ pub enum Normalization {
 #[serde(rename_all = "snake_case")]
 pub enum InputNoiseScaling {
     /// `Q = C W Cᵀ ΔT²`: consistent when `W` holds per-sample variances (erratum 3 of the
-    /// reference paper).
+    /// reference paper) and each predict spans one sample interval. A predict split at a
+    /// measurement stamp between two input samples gives `W(ΔT₁² + ΔT₂²) < W ΔT²` (the
+    /// one sample's error is counted as two independent ones); where streams split the
+    /// input's intervals, give `W` as a density (σ² · interval) with [`InputNoiseScaling::Dt`].
     #[default]
     DtSquared,
-    /// `Q = C W Cᵀ ΔT`: the paper's eq. 29 as printed (1/ΔT times larger).
+    /// `Q = C W Cᵀ ΔT`: the paper's eq. 29 as printed (1/ΔT times larger than
+    /// [`InputNoiseScaling::DtSquared`] with per-sample variances); consistent when `W` is
+    /// the noise's density (an angle random walk squared), split predicts included.
     Dt,
 }
 
