@@ -212,7 +212,8 @@ pub enum InitialCovariance<const N: usize, const D: usize> {
     Ambient(SMatrix<f64, N, N>),
 }
 
-/// Builds any engine from one description: the model, its state space, the initial
+/// Builds any engine from one description (the model and its space must be `Clone`: each
+/// engine built gets its own copy): the model, its state space, the initial
 /// estimate and covariance, the process noise, the start time and the numerical policy.
 /// Every engine built from one builder starts from the same `P₀`, so comparing engines is
 /// changing one value.
@@ -221,6 +222,7 @@ pub enum InitialCovariance<const N: usize, const D: usize> {
 /// use fusekit::{Continuous, EngineKind, Euclidean, Filter, FilterBuilder, ProcessModel, ProcessNoise, Scalar};
 /// use nalgebra::{SMatrix, SVector};
 ///
+/// #[derive(Clone)]
 /// struct Decay;
 /// impl ProcessModel<1, 1> for Decay {
 ///     fn derivative<S: Scalar>(&self, x: &SVector<S, 1>, u: &SVector<S, 1>, _t: f64) -> SVector<S, 1> {

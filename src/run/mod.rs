@@ -36,6 +36,7 @@
 //! use nalgebra::{SMatrix, SVector};
 //!
 //! /// x = [position, velocity], u = [acceleration].
+//! #[derive(Clone)]
 //! struct Cart;
 //! impl ProcessModel<2, 1> for Cart {
 //!     fn derivative<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>, _t: f64) -> SVector<S, 2> {

@@ -16,7 +16,7 @@ use super::{InnovationSummary, StreamError};
 /// use nalgebra::SVector;
 ///
 /// let t = [0.0, 0.1, 0.2];
-/// let gyro = [SVector::<f64, 1>::new(1.0), SVector::new(3.0), SVector::new(5.0)];
+/// let gyro = [1.0, 3.0, 5.0].map(SVector::<f64, 1>::new);
 /// let held = InputStream::zero_order_hold(&t, &gyro).unwrap(); // u = 1 then 3
 /// let mean = InputStream::interval_mean(&t, &gyro).unwrap(); // u = 2 then 4
 /// assert_eq!((held.inputs()[1][0], mean.inputs()[1][0]), (3.0, 4.0));
@@ -170,10 +170,10 @@ pub trait MeasurementSource<F, const N: usize, const D: usize, const U: usize> {
 ///     fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 1> { SVector::<S, 1>::new(x[0]) }
 ///     fn noise(&self) -> SMatrix<f64, 1, 1> { SMatrix::<f64, 1, 1>::new(0.01) }
 /// }
-/// let z = vec![SVector::<f64, 1>::new(0.9), SVector::new(1.1)];
+/// let z = vec![SVector::<f64, 1>::new(0.9), SVector::<f64, 1>::new(1.1)];
 /// let stream = Stream::new("position", Position, vec![0.5, 1.0], z).unwrap();
 /// assert_eq!((stream.name(), stream.len()), ("position", 2));
-/// assert!(Stream::new("position", Position, vec![1.0, 0.5], vec![SVector::zeros(); 2]).is_err());
+/// assert!(Stream::new("position", Position, vec![1.0, 0.5], vec![SVector::<f64, 1>::zeros(); 2]).is_err());
 /// ```
 #[derive(Debug, Clone)]
 pub struct Stream<H, const M: usize> {
