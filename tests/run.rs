@@ -151,7 +151,7 @@ fn interleaved_streams_and_equal_stamps_run_in_time_then_stream_order() {
 #[test]
 fn recording_every_k_steps_and_the_final_estimate() {
     let times: Vec<f64> = (0..=10).map(|k| k as f64).collect();
-    let inputs = InputStream::zero_order_hold(&times, &vec![SVector::zeros(); 11]).unwrap();
+    let inputs = InputStream::zero_order_hold(&times, &[SVector::zeros(); 11]).unwrap();
     let every3 = RunConfig {
         recording: Recording::Every(3),
         ..RunConfig::default()

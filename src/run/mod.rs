@@ -294,6 +294,31 @@ pub struct StreamError {
 struct Cursor {
     next: usize,
     end: usize,
+    /// The stamp of sample `next`, or +∞ when none is left: read once per fused sample,
+    /// so the per-step test needs no call into the stream.
+    next_t: f64,
+}
+
+impl Cursor {
+    fn advance<F, const N: usize, const D: usize, const U: usize>(
+        &mut self,
+        stream: &dyn MeasurementSource<F, N, D, U>,
+    ) {
+        self.next += 1;
+        self.next_t = Self::stamp(stream, self.next, self.end);
+    }
+
+    fn stamp<F, const N: usize, const D: usize, const U: usize>(
+        stream: &dyn MeasurementSource<F, N, D, U>,
+        index: usize,
+        end: usize,
+    ) -> f64 {
+        if index < end {
+            stream.times()[index]
+        } else {
+            f64::INFINITY
+        }
+    }
 }
 
 /// Drives `filter` over `inputs` from its current time, fusing `streams` in time order
@@ -478,13 +503,21 @@ fn validate<F, const N: usize, const D: usize, const U: usize>(
             });
         }
     }
-    Ok((Cursor { next, end: stop }, outside))
+    let next_t = Cursor::stamp(stream, next, stop);
+    Ok((
+        Cursor {
+            next,
+            end: stop,
+            next_t,
+        },
+        outside,
+    ))
 }
 
 /// Fuses, in time order, every pending measurement stamped up to `limit` (plus the
 /// tolerance), each at `min(stamp, at)`: equal stamps in stream order.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 fn fuse_until<F, O, const N: usize, const D: usize, const U: usize>(
     filter: &mut F,
     u: &SVector<f64, U>,
@@ -504,18 +537,16 @@ where
         // The earliest pending stamp; the first stream wins a tie.
         let mut best: Option<(usize, f64)> = None;
         for (s, c) in cursors.iter().enumerate() {
-            if c.next < c.end {
-                let t = streams[s].times()[c.next];
-                if t <= limit + tol && best.is_none_or(|(_, tb)| t < tb) {
-                    best = Some((s, t));
-                }
+            let t = c.next_t;
+            if t <= limit + tol && best.is_none_or(|(_, tb)| t < tb) {
+                best = Some((s, t));
             }
         }
         let Some((s, stamp)) = best else {
             return Ok(());
         };
         let index = cursors[s].next;
-        cursors[s].next += 1;
+        cursors[s].advance(&*streams[s]);
         let from = filter.time();
         let target = stamp.min(at).max(from);
         observer.before_predict(from, target);
