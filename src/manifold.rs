@@ -398,7 +398,7 @@ where
 /// (`J P_N Jᵀ = P_D`, since `J Π = 0`). Euclidean spaces return `P_D` unchanged.
 ///
 /// ```
-/// use fusekit::manifold::{ambient_covariance, QuaternionBlock, StateSpace};
+/// use fusekit::manifold::{ambient_covariance, missing_direction_variance, QuaternionBlock, StateSpace};
 /// use nalgebra::{SMatrix, SVector};
 ///
 /// let space = QuaternionBlock::<0, 4, 3>;
@@ -408,6 +408,9 @@ where
 /// assert!(p.cholesky().is_some()); // no singular direction
 /// let back = space.tangent_covariance(&x, &p);
 /// assert!((back - p_tangent).amax() < 1e-15);
+/// assert!((missing_direction_variance(&space, &x, &p) - 1.0).abs() < 1e-12);
+/// let e = space.ambient_of_tangent(&x);
+/// assert!(missing_direction_variance(&space, &x, &(e * p_tangent * e.transpose())) < 1e-12);
 /// ```
 pub fn ambient_covariance<Sp, const N: usize, const D: usize>(
     space: &Sp,
@@ -437,6 +440,39 @@ where
         .sum::<f64>()
         / weight;
     tangent_part + missing * s
+}
+
+/// How much variance an ambient covariance `P` (`N×N`) at `x` holds along the `N − D`
+/// directions the tangent space lacks (a quaternion's norm), relative to the mean variance
+/// of the ambient coordinates they live in: `tr(Π P Πᵀ) / (tr(Π Πᵀ) s)` with `Π = I − E J`
+/// and `s` as in [`ambient_covariance`] (1 for what [`ambient_covariance`] writes; 0 for
+/// `E P Eᵀ`). `+∞` for a space without such directions.
+pub fn missing_direction_variance<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    x: &SVector<f64, N>,
+    p: &SMatrix<f64, N, N>,
+) -> f64
+where
+    Sp: StateSpace<N, D> + ?Sized,
+{
+    if Sp::EUCLIDEAN && N == D {
+        return f64::INFINITY;
+    }
+    let pi = SMatrix::<f64, N, N>::identity()
+        - space.ambient_of_tangent(x) * space.tangent_of_ambient(x);
+    let missing = pi * pi.transpose();
+    let weight: f64 = missing.diagonal().sum();
+    if weight.is_nan() || weight <= 0.0 {
+        return f64::INFINITY;
+    }
+    let mean: f64 = missing
+        .diagonal()
+        .iter()
+        .zip(p.diagonal().iter())
+        .map(|(w, v)| w * v)
+        .sum::<f64>()
+        / weight;
+    (pi * p * pi.transpose()).trace() / (weight * mean)
 }
 
 /// The weighted mean of `points` on the manifold (the Karcher / Fréchet mean for

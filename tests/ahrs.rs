@@ -10,7 +10,7 @@ use fusekit::stats::chi2_mean_bounds;
 use fusekit::testing::{
     check_measurement_model, check_process_model, check_state_space, Tolerance,
 };
-use fusekit::{Continuous, EngineKind, Filter, Kalman, MeasurementModel, Smoother};
+use fusekit::{Continuous, EngineKind, Filter, FilterError, Kalman, MeasurementModel};
 use fusekit_models::ahrs::{
     attitude_error_deg, blocks, Accelerometer, Ahrs, AhrsSpace, Attitude, Case, Magnetometer,
     Motion, Sensors, D, N,
@@ -273,23 +273,6 @@ fn singular_ambient(x: &SVector<f64, N>, p: &SMatrix<f64, D, D>) -> SMatrix<f64,
     e * p * e.transpose()
 }
 
-/// The additive EKF from `singular_ambient(x̂₀, P₀)`, recording for its smoother.
-fn singular_ekf(case: &Case) -> impl Filter<N, D, 3> + Smoother<N, D> {
-    let (x0, noise) = (case.x0_hat, case.config.sensors.process_noise());
-    let p0 = singular_ambient(&x0, &case.p0);
-    let mut ekf = Kalman::ekf_ambient(
-        Continuous::new(Attitude),
-        AhrsSpace::default(),
-        x0,
-        p0,
-        noise,
-        0.0,
-    )
-    .expect("a singular P₀ is accepted by the filter");
-    ekf.record_history(true);
-    ekf
-}
-
 /// The worst attitude error of `estimates` against the case's truth (degrees).
 fn worst_attitude_error(case: &Case, estimates: &[run::Estimate<N, D>]) -> f64 {
     estimates
@@ -299,16 +282,15 @@ fn worst_attitude_error(case: &Case, estimates: &[run::Estimate<N, D>]) -> f64 {
 }
 
 /// The additive EKF from the singular `E P₀ Eᵀ`: the same uncertainty as the tangent `P₀`,
-/// but no process noise or measurement ever reaches the quaternion's norm direction (both
-/// act through the tangent directions). Its RTS smoother used to invert the predicted
-/// covariance along that direction in ambient coordinates and returned garbage (a 150°
-/// attitude error at t = 0) without a word; it now smooths in the tangent space, where
-/// that direction does not exist, and must come as close to the truth as from the
-/// builder's `P₀` (which gives the norm a variance of its own) — with the first
-/// accelerometer sample one gyro interval after the start (the first predict propagates
-/// `P₀` itself) and with one at the start (a 5° correction first).
+/// but none along the quaternion's norm, which no process noise or measurement ever
+/// reaches. The filter would run; its RTS smoother inverted the predicted covariance along
+/// that direction and returned garbage without a word (a 150° attitude error at t = 0;
+/// 1.4° after an update at the start, which passes any test of the predicted covariance
+/// alone). Such a `P₀` is now refused when the filter is built, and the builder's EKF
+/// (the tangent `P₀` written with a variance along the norm) smooths close to the truth,
+/// with the first accelerometer sample one gyro interval after the start and at it.
 #[test]
-fn additive_ekf_smoother_with_a_singular_ambient_p0_smooths_like_the_builders() {
+fn a_singular_ambient_p0_is_refused_and_the_builders_ekf_smooths() {
     for late_start in [true, false] {
         let mut ahrs = Ahrs {
             duration_s: 4.0,
@@ -318,27 +300,32 @@ fn additive_ekf_smoother_with_a_singular_ambient_p0_smooths_like_the_builders() 
             ahrs.clocks.accelerometer.1 = 1.0 / ahrs.clocks.gyro_hz;
         }
         let mut case = ahrs.case(11).unwrap();
-
-        let mut singular = singular_ekf(&case);
-        let record = case.fly(&mut singular, &RunConfig::default()).unwrap();
-        let truth = case.truth_at(singular.time());
-        assert!(attitude_error_deg(&truth, &singular.estimate()) < 0.5);
-        let from_singular = run::smooth(&singular, &record.estimates, 1e-9).unwrap();
+        let (x0, noise) = (case.x0_hat, case.config.sensors.process_noise());
+        let singular = Kalman::ekf_ambient(
+            Continuous::new(Attitude),
+            AhrsSpace::default(),
+            x0,
+            singular_ambient(&x0, &case.p0),
+            noise,
+            0.0,
+        );
+        match singular {
+            Err(FilterError::IllConditioned {
+                ratio, threshold, ..
+            }) => assert!(ratio < 1e-12 && ratio < threshold, "{ratio}"),
+            Err(other) => panic!("expected IllConditioned, got {other}"),
+            Ok(_) => panic!("a P₀ singular along the quaternion's norm was accepted"),
+        }
 
         let mut ekf = case.builder().smoothing(true).ekf().unwrap();
         let record = case.fly(&mut ekf, &RunConfig::default()).unwrap();
         let smoothed = run::smooth(&ekf, &record.estimates, 1e-9).unwrap();
         assert_eq!(smoothed.len(), record.estimates.len());
-        // The smoothed attitude σ is 0.02–0.05° here; the filter started ~5° off. The two
-        // P₀ differ only along the norm, which the tangent-space recursion never reads.
-        let (worst_singular, worst) = (
-            worst_attitude_error(&case, &from_singular),
-            worst_attitude_error(&case, &smoothed),
-        );
-        assert!(worst < 0.5, "worst smoothed attitude error {worst:.3}°");
+        // The smoothed attitude σ is 0.02–0.05° here; the filter started ~5° off.
+        let worst = worst_attitude_error(&case, &smoothed);
         assert!(
-            (worst_singular - worst).abs() < 0.01,
-            "late start {late_start}: {worst_singular:.4}° vs {worst:.4}°"
+            worst < 0.5,
+            "late start {late_start}: worst smoothed attitude error {worst:.3}°"
         );
     }
 }

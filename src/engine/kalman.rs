@@ -4,7 +4,9 @@ use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 use super::linearize::{process_noise, step_jacobians};
-use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
+use super::smoother::{
+    rts, PredictRecord, SmoothedEstimate, Smoother, MIN_CONDITIONAL_VARIANCE_RATIO,
+};
 use super::{
     CovarianceUpdate, Filter, Gate, Innovation, KalmanConfig, Normalization, ProcessNoise,
 };
@@ -12,7 +14,9 @@ use crate::autodiff::jacobian;
 use crate::backend::{sparse_sandwich, symmetrize, vectorized, Backend, NalgebraFixed};
 use crate::dual::Dual;
 use crate::error::{check_bounded, check_finite, FilterError, Result};
-use crate::manifold::{ambient_covariance, chart_jacobian, Euclidean, StateSpace};
+use crate::manifold::{
+    ambient_covariance, chart_jacobian, missing_direction_variance, Euclidean, StateSpace,
+};
 use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
 use crate::stats::chi2_quantile;
@@ -86,9 +90,15 @@ where
 
     /// An EKF starting at `x0` with an *ambient* covariance `p0` (`N×N`) given as is: a
     /// reference that states its `P₀` per ambient component (the RD-08 paper's Table 3
-    /// gives σ per quaternion component). A `P₀` singular along a direction the tangent
-    /// space lacks is accepted here, but its RTS smoother will refuse to run
-    /// ([`FilterError::IllConditioned`]); [`Kalman::ekf`] avoids that.
+    /// gives σ per quaternion component).
+    ///
+    /// A `P₀` with (almost) no variance along a direction the tangent space lacks (a
+    /// quaternion's norm; `E P Eᵀ` written from a tangent `P`) is refused with
+    /// [`FilterError::IllConditioned`]: no process noise or measurement ever reaches that
+    /// direction, so the filter would run, but its RTS smoother would invert a predicted
+    /// covariance along it and turn round-off into the correction (a 150° attitude error
+    /// at t = 0, or after an update at the start a 1.4° one that passes any test of `P_p`
+    /// alone). [`Kalman::ekf`] writes a tangent `P₀` with a variance there.
     pub fn ekf_ambient(
         propagator: P,
         space: Sp,
@@ -97,6 +107,17 @@ where
         noise: ProcessNoise<U, D>,
         t0: f64,
     ) -> Result<Self> {
+        check_finite("initial state", x0.as_slice())?;
+        check_finite("initial covariance", p0.as_slice())?;
+        let ratio = missing_direction_variance(&space, &x0, &p0);
+        if ratio < MIN_CONDITIONAL_VARIANCE_RATIO || ratio.is_nan() {
+            return Err(FilterError::IllConditioned {
+                which: "initial covariance along a direction the state space lacks (give Kalman::ekf a tangent P₀)",
+                t: t0,
+                ratio,
+                threshold: MIN_CONDITIONAL_VARIANCE_RATIO,
+            });
+        }
         Self::with_chart(propagator, space, Euclidean, x0, p0, noise, t0)
     }
 }
@@ -428,52 +449,15 @@ where
         self.history = on.then(Vec::new);
     }
 
-    /// The RTS smoother, in the model's tangent space for every engine: the error-state
-    /// EKF's own chart, and for the additive EKF on a manifold each recorded covariance read
-    /// in the tangent space at its own point (`J P Jᵀ`, the cross-covariance
-    /// `J(x_f) C J(x_p)ᵀ`). The ambient chart carries directions the state space does not
-    /// have (a quaternion's norm), whose variance nothing but `P₀` sets: inverting a
-    /// predicted covariance along them turns round-off into the correction (a singular
-    /// `P₀ = E P Eᵀ` smoothed in ambient coordinates gave a 150° attitude error at t = 0).
-    /// On a Euclidean model the two are the same recursion.
+    /// The RTS smoother (in the engine's chart: ambient for the EKF, tangent for the ESKF).
     fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {
         let history = self.history.as_deref().unwrap_or(&[]);
-        if C::EUCLIDEAN && !Sp::EUCLIDEAN {
-            let tangent: Vec<PredictRecord<N, D>> = history
-                .iter()
-                .map(|r| {
-                    let jf: SMatrix<f64, D, K> =
-                        chart_jacobian(&self.chart, &self.space, &r.x_filtered);
-                    let jp: SMatrix<f64, D, K> =
-                        chart_jacobian(&self.chart, &self.space, &r.x_predicted);
-                    PredictRecord {
-                        t0: r.t0,
-                        x_filtered: r.x_filtered,
-                        p_filtered: symmetrize(&sparse_sandwich(&jf, &r.p_filtered)),
-                        cross: jf * r.cross * jp.transpose(),
-                        t1: r.t1,
-                        x_predicted: r.x_predicted,
-                        p_predicted: symmetrize(&sparse_sandwich(&jp, &r.p_predicted)),
-                    }
-                })
-                .collect();
-            let last = tangent_covariance(&self.chart, &self.space, &self.x, &self.p);
-            let smoothed = rts(&self.space, &tangent, (self.t, self.x, last))?;
-            return Ok(smoothed
-                .into_iter()
-                .map(|(t, mut x, p)| {
-                    if self.config.normalization != Normalization::Never {
-                        self.space.normalize(&mut x);
-                    }
-                    SmoothedEstimate { t, x, p }
-                })
-                .collect());
-        }
         let smoothed = rts(&self.chart, history, (self.t, self.x, self.p))?;
         Ok(smoothed
             .into_iter()
             .map(|(t, mut x, p)| {
                 let p = tangent_covariance(&self.chart, &self.space, &x, &p);
+                // The additive correction leaves the manifold (|q| ≠ 1), as an update does.
                 if self.config.normalization != Normalization::Never {
                     self.space.normalize(&mut x);
                 }
