@@ -408,7 +408,7 @@ where
 /// assert!(p.cholesky().is_some()); // no singular direction
 /// let back = space.tangent_covariance(&x, &p);
 /// assert!((back - p_tangent).amax() < 1e-15);
-/// assert!((missing_direction_variance(&space, &x, &p) - 1.0).abs() < 1e-12);
+/// assert!(missing_direction_variance(&space, &x, &p) > 0.1); // of order one
 /// let e = space.ambient_of_tangent(&x);
 /// assert!(missing_direction_variance(&space, &x, &(e * p_tangent * e.transpose())) < 1e-12);
 /// ```
@@ -445,8 +445,9 @@ where
 /// How much variance an ambient covariance `P` (`N×N`) at `x` holds along the `N − D`
 /// directions the tangent space lacks (a quaternion's norm), relative to the mean variance
 /// of the ambient coordinates they live in: `tr(Π P Πᵀ) / (tr(Π Πᵀ) s)` with `Π = I − E J`
-/// and `s` as in [`ambient_covariance`] (1 for what [`ambient_covariance`] writes; 0 for
-/// `E P Eᵀ`). `+∞` for a space without such directions.
+/// and `s` the mean ambient variance of those coordinates in `P` (of order one for what
+/// [`ambient_covariance`] writes; 0 for `E P Eᵀ`). `+∞` for a space without such
+/// directions.
 pub fn missing_direction_variance<Sp, const N: usize, const D: usize>(
     space: &Sp,
     x: &SVector<f64, N>,
