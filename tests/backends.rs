@@ -140,47 +140,21 @@ fn run_engine<B: Backend>(scenario: &Scenario, case: &Rd08Case, backend: B) -> F
     let t0 = case.log.imu[0].t;
     let gps = scenario.gps_model();
     let t_end = case.log.imu.last().unwrap().t;
-    match scenario.build_filter_at(x0, t0).unwrap() {
-        Engine::Ekf(f) => {
-            let mut f = f.with_backend(backend);
-            run_flight(
-                &mut f,
-                &case.log.imu,
-                &case.log.gps,
-                &gps,
-                t_end,
-                Recording::Every(1),
-                &mut (),
-            )
-            .unwrap()
-        }
-        Engine::Eskf(f) => {
-            let mut f = f.with_backend(backend);
-            run_flight(
-                &mut f,
-                &case.log.imu,
-                &case.log.gps,
-                &gps,
-                t_end,
-                Recording::Every(1),
-                &mut (),
-            )
-            .unwrap()
-        }
-        Engine::Ukf(f) => {
-            let mut f = f.with_backend(backend);
-            run_flight(
-                &mut f,
-                &case.log.imu,
-                &case.log.gps,
-                &gps,
-                t_end,
-                Recording::Every(1),
-                &mut (),
-            )
-            .unwrap()
-        }
-    }
+    // The engine by name, its covariance algebra moved onto `backend`.
+    let mut f = scenario
+        .build_filter_at(x0, t0)
+        .unwrap()
+        .with_backend(backend);
+    run_flight(
+        &mut f,
+        &case.log.imu,
+        &case.log.gps,
+        &gps,
+        t_end,
+        Recording::Every(1),
+        &mut (),
+    )
+    .unwrap()
 }
 
 fn kalman_agrees(engine: EngineKind) {
