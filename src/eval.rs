@@ -18,6 +18,10 @@
 //! assert!((e.nees[0] - (1.0 + 0.25)).abs() < 1e-12);
 //! assert!((e.block_nees[0][0] - 1.0).abs() < 1e-12);
 //! assert!((e.rms[1][0] - 0.5).abs() < 1e-12);
+//! // A block outside the tangent space, or reversed, is an error, not a panic.
+//! let reversed = Block { name: "bad".into(), range: 2..1 };
+//! assert!(evaluate(&Euclidean, &truth, &estimates, &[reversed]).is_err());
+//! assert!(evaluate(&Euclidean, &truth, &estimates, &[Block::new("bad", 1, 2)]).is_err());
 //! ```
 
 use std::ops::Range;
@@ -69,8 +73,10 @@ pub enum EvalError {
         /// True states given.
         truth: usize,
     },
-    /// A block reaches past the tangent space.
-    #[error("block {name:?} ({start}..{end}) lies outside the {dim}-dimensional tangent space")]
+    /// A block reaches past the tangent space, or ends before it starts.
+    #[error(
+        "block {name:?} ({start}..{end}) is not a range of the {dim}-dimensional tangent space"
+    )]
     Block {
         /// The block's name.
         name: String,
@@ -154,7 +160,10 @@ where
             truth: truth.len(),
         });
     }
-    if let Some(b) = blocks.iter().find(|b| b.range.end > D) {
+    if let Some(b) = blocks
+        .iter()
+        .find(|b| b.range.end > D || b.range.start > b.range.end)
+    {
         return Err(EvalError::Block {
             name: b.name.clone(),
             start: b.range.start,

@@ -39,10 +39,11 @@ pub fn standard_normal<R: Rng + ?Sized, const K: usize>(rng: &mut R) -> SVector<
     SVector::from_fn(|_, _| rng.sample(StandardNormal))
 }
 
-/// A draw from `N(0, cov)` (`cov` positive semi-definite: a zero variance gives zero).
+/// A draw from `N(0, cov)`: `cov` diagonal with non-negative entries (a zero variance
+/// gives zero), or positive definite (drawn through its Cholesky factor).
 ///
-/// Errors: [`FilterError::NotPositiveDefinite`] when `cov` (plus a jitter of 1e-300) has
-/// no Cholesky factor; [`FilterError::NonFinite`] for a non-finite `cov`.
+/// Errors: [`FilterError::NotPositiveDefinite`] for a negative variance or a non-diagonal
+/// `cov` without a Cholesky factor; [`FilterError::NonFinite`] for a non-finite `cov`.
 pub fn gaussian<R: Rng + ?Sized, const K: usize>(
     cov: &SMatrix<f64, K, K>,
     rng: &mut R,
@@ -67,8 +68,9 @@ pub fn gaussian<R: Rng + ?Sized, const K: usize>(
     Ok(chol.l() * n)
 }
 
-/// One measurement `h(x) ⊞ v`, `v ~ N(0, R(x, t))` (noise added through the model's
-/// residual convention: plain addition unless [`MeasurementModel::residual`] wraps).
+/// One measurement `h(x) + v`, `v ~ N(0, R(x, t))`, added plainly: a measurement on a
+/// circle (a bearing) is returned unwrapped, which [`MeasurementModel::residual`] handles
+/// when the filter reads it.
 pub fn sample<H, R, const N: usize, const M: usize>(
     model: &H,
     x: &SVector<f64, N>,

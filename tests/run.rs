@@ -386,6 +386,26 @@ fn a_predict_error_names_the_input_step() {
     );
     assert_eq!(partial.estimates.len(), 2);
     assert_eq!(f.time(), 1.0);
+
+    // A predict to a measurement's stamp that fails is the input step's failure too.
+    let mut g = FilterBuilder::new(Continuous::new(Blowup), Euclidean)
+        .initial(SVector::<f64, 1>::new(1.0), SMatrix::identity())
+        .noise(ProcessNoise::from_inputs(SMatrix::identity()))
+        .ekf()
+        .unwrap();
+    let mut late = tags("late", &[1.75], &[1.0]);
+    let err = run(
+        &mut g,
+        &grid3(),
+        &mut [&mut late],
+        &RunConfig::default(),
+        &mut (),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&err, RunError::Filter { t, stream: None, index: 1, .. } if *t == 1.0),
+        "{err}"
+    );
 }
 
 // ------------------------------------------------------------------ real engines

@@ -106,6 +106,8 @@ impl<const N: usize, const D: usize> Estimate<N, D> {
 #[serde(rename_all = "snake_case")]
 pub enum Recording {
     /// The start, every `k`-th input step, and the last step (`Every(1)`: the whole grid).
+    /// The start's estimate is the filter as the run found it, before the measurements
+    /// stamped at the start; every later one includes the measurements stamped at its time.
     Every(usize),
     /// The last estimate only: the filtering's own cost, for long runs and benchmarks.
     Final,
@@ -397,7 +399,9 @@ where
             })
         }
         Recording::Every(k) => {
-            record.estimates.reserve((last_step - first_step) / k + 2);
+            record
+                .estimates
+                .reserve(last_step.saturating_sub(first_step) / k + 2);
             record.estimates.push(Estimate::now(filter));
             Some(k)
         }
@@ -414,8 +418,7 @@ where
     if let Err(failure) = fuse_until(
         filter,
         &u0,
-        start,
-        start,
+        (start, start, first_step),
         tol,
         streams,
         &mut cursors,
@@ -431,8 +434,7 @@ where
         if let Err(failure) = fuse_until(
             filter,
             u,
-            t_next,
-            t_next,
+            (t_next, t_next, k),
             tol,
             streams,
             &mut cursors,
@@ -515,14 +517,14 @@ fn validate<F, const N: usize, const D: usize, const U: usize>(
 }
 
 /// Fuses, in time order, every pending measurement stamped up to `limit` (plus the
-/// tolerance), each at `min(stamp, at)`: equal stamps in stream order.
+/// tolerance), each at `min(stamp, at)`: equal stamps in stream order. `step` is the input
+/// step whose input drives the predicts to the stamps (named if one of them fails).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn fuse_until<F, O, const N: usize, const D: usize, const U: usize>(
     filter: &mut F,
     u: &SVector<f64, U>,
-    limit: f64,
-    at: f64,
+    (limit, at, step): (f64, f64, usize),
     tol: f64,
     streams: &mut [&mut dyn MeasurementSource<F, N, D, U>],
     cursors: &mut [Cursor],
@@ -551,11 +553,12 @@ where
         let target = stamp.min(at).max(from);
         observer.before_predict(from, target);
         if let Err(source) = filter.predict_to(u, target) {
-            observer.on_error(&source, from, Some(s), index);
+            // The predict to the stamp failed: the input step's, not the update's.
+            observer.on_error(&source, from, None, step);
             return Err(Failure {
                 t: from,
-                stream: Some(s),
-                index,
+                stream: None,
+                index: step,
                 source,
             });
         }

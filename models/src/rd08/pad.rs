@@ -284,7 +284,11 @@ pub fn align<F: Filter<NX, NE, NU>>(
         .filter(|s| s.t > start + TOL && s.t <= t_ignition + TOL)
     {
         if s.t + TOL >= next {
-            next += every;
+            // Past every epoch this sample reaches: a gap in the log does not leave a
+            // backlog of epochs for the samples after it.
+            while s.t + TOL >= next {
+                next += every;
+            }
             stamps.push(s.t);
             gyro.push(s.gyro);
         }
