@@ -424,22 +424,46 @@ where
         return SMatrix::from_column_slice(p.as_slice());
     }
     let e = space.ambient_of_tangent(x);
-    let j = space.tangent_of_ambient(x);
     let tangent_part = symmetrize(&sparse_sandwich(&e, p));
-    let pi = SMatrix::<f64, N, N>::identity() - e * j;
+    let (_, missing) = missing_directions(space, x);
+    match weighted_mean_variance(&missing, &tangent_part) {
+        Some(s) => tangent_part + missing * s,
+        None => tangent_part,
+    }
+}
+
+/// `Π = I − E J` at `x` (the projection onto the ambient directions the tangent space
+/// lacks, along the tangent ones) and `Π Πᵀ`, symmetrised.
+fn missing_directions<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    x: &SVector<f64, N>,
+) -> (SMatrix<f64, N, N>, SMatrix<f64, N, N>)
+where
+    Sp: StateSpace<N, D> + ?Sized,
+{
+    let pi = SMatrix::<f64, N, N>::identity()
+        - space.ambient_of_tangent(x) * space.tangent_of_ambient(x);
     let missing = symmetrize(&(pi * pi.transpose()));
+    (pi, missing)
+}
+
+/// `Σᵢ (ΠΠᵀ)ᵢᵢ Pᵢᵢ / Σᵢ (ΠΠᵀ)ᵢᵢ`: the mean variance in `p` of the ambient coordinates the
+/// missing directions live in, or `None` when there are none.
+fn weighted_mean_variance<const N: usize>(
+    missing: &SMatrix<f64, N, N>,
+    p: &SMatrix<f64, N, N>,
+) -> Option<f64> {
     let weight: f64 = missing.diagonal().sum();
     if weight.is_nan() || weight <= 0.0 {
-        return tangent_part;
+        return None;
     }
-    let s = missing
+    let sum: f64 = missing
         .diagonal()
         .iter()
-        .zip(tangent_part.diagonal().iter())
+        .zip(p.diagonal().iter())
         .map(|(w, v)| w * v)
-        .sum::<f64>()
-        / weight;
-    tangent_part + missing * s
+        .sum();
+    Some(sum / weight)
 }
 
 /// How much variance an ambient covariance `P` (`N×N`) at `x` holds along the `N − D`
@@ -459,21 +483,11 @@ where
     if Sp::EUCLIDEAN && N == D {
         return f64::INFINITY;
     }
-    let pi = SMatrix::<f64, N, N>::identity()
-        - space.ambient_of_tangent(x) * space.tangent_of_ambient(x);
-    let missing = pi * pi.transpose();
-    let weight: f64 = missing.diagonal().sum();
-    if weight.is_nan() || weight <= 0.0 {
-        return f64::INFINITY;
+    let (pi, missing) = missing_directions(space, x);
+    match weighted_mean_variance(&missing, p) {
+        Some(mean) => (pi * p * pi.transpose()).trace() / (missing.diagonal().sum() * mean),
+        None => f64::INFINITY,
     }
-    let mean: f64 = missing
-        .diagonal()
-        .iter()
-        .zip(p.diagonal().iter())
-        .map(|(w, v)| w * v)
-        .sum::<f64>()
-        / weight;
-    (pi * p * pi.transpose()).trace() / (weight * mean)
 }
 
 /// The weighted mean of `points` on the manifold (the Karcher / Fréchet mean for

@@ -14,7 +14,7 @@ use nalgebra::SVector;
 use crate::ins::{Gps, NE, NU, NX, NZ};
 use crate::rd08::case::{CaseError, Rd08Case};
 use crate::rd08::config::{InsEngine, Scenario};
-use crate::rd08::imu::imu_inputs;
+use crate::rd08::imu::{imu_inputs, last_imu_time};
 use crate::rd08::metrics::{run_metrics, RunMetrics};
 use crate::rd08::pad::{align, PadReport, Survey};
 use crate::rd08::record::{FilterRun, UNAIDED_LABEL};
@@ -56,14 +56,6 @@ pub fn gps_vector(f: &GpsFix) -> SVector<f64, NZ> {
     SVector::<f64, NZ>::new(f.lat, f.lon, f.h)
 }
 
-/// The last IMU time at or before `t` (within the tolerance), or `None`.
-fn last_imu_time(imu: &[ImuSample], t: f64) -> Option<f64> {
-    imu.iter()
-        .map(|s| s.t)
-        .take_while(|&s| s <= t + TIME_TOLERANCE)
-        .last()
-}
-
 /// Flies `filter` through `imu` from its time to the last IMU time at or before `t_end`,
 /// fusing the GPS `fixes` with `model` through the framework's runner. Fixes must lie in
 /// that span (else [`fusekit::run::RunError::OutOfSpan`]); a fix at the filter's time is
@@ -97,7 +89,7 @@ where
     .map_err(RunError::<NX, NE>::from)?;
     let config = RunConfig {
         recording,
-        until: Some(last_imu_time(imu, t_end).unwrap_or(from)),
+        until: Some(last_imu_time(imu, t_end, TIME_TOLERANCE).unwrap_or(from)),
         time_tolerance: TIME_TOLERANCE,
         ..RunConfig::default()
     };

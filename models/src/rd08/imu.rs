@@ -29,3 +29,12 @@ pub fn imu_vector(s: &ImuSample) -> SVector<f64, NU> {
 pub fn imu_input(a: &ImuSample, b: &ImuSample) -> SVector<f64, NU> {
     (imu_vector(a) + imu_vector(b)) * 0.5
 }
+
+/// The last IMU time at or before `t` (within `tolerance`), or `None`: where a run that is
+/// to stop at `t` can stop on the IMU grid.
+pub fn last_imu_time(imu: &[ImuSample], t: f64, tolerance: f64) -> Option<f64> {
+    imu.iter()
+        .map(|s| s.t)
+        .take_while(|&s| s <= t + tolerance)
+        .last()
+}

@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::earth::{dcm_body_to_ned, earth_rate_ned, normal_gravity, radii};
 use crate::ins::{quaternion, Gps, GYRO_BIAS, NE, NU, NX, POS};
-use crate::rd08::imu::imu_inputs;
+use crate::rd08::imu::{imu_inputs, last_imu_time};
 use crate::rocket::TruthSample;
 use crate::sensors::ImuSample;
 
@@ -293,12 +293,7 @@ pub fn align<F: Filter<NX, NE, NU>>(
             gyro.push(s.gyro);
         }
     }
-    let until = imu
-        .iter()
-        .map(|s| s.t)
-        .take_while(|&t| t <= t_ignition + TOL)
-        .last()
-        .unwrap_or(start);
+    let until = last_imu_time(imu, t_ignition, TOL).unwrap_or(start);
     let position = known_position(survey.site[0], survey.site[2], pad.position_sigma_m);
     let mut position = Stream::new("pad position", position, vec![start], vec![survey.site])?;
     let rail = RailAttitude {
