@@ -56,6 +56,14 @@ pub enum FilterError {
         /// The requested time.
         at: f64,
     },
+    /// An input outside the process model's domain
+    /// ([`crate::Propagator::check_input`]): one its discretisation cannot resolve, e.g. a
+    /// rotation of many radians in one step.
+    #[error("input outside the model's domain: {what}")]
+    InputOutOfDomain {
+        /// What is wrong, in words (from the model).
+        what: String,
+    },
     /// A configuration value outside its domain.
     #[error("invalid configuration: {what}")]
     InvalidConfig {

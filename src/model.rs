@@ -45,6 +45,14 @@ pub trait ProcessModel<const N: usize, const U: usize> {
     fn input_noise_at(&self, _x: &SVector<f64, N>, _t: f64) -> Option<SMatrix<f64, U, U>> {
         None
     }
+
+    /// Checks that input `u` held over a step of `dt` lies in the model's domain, where
+    /// its discretisation means something; the default accepts every finite input.
+    /// Engines call it before every predict and refuse the step with
+    /// [`crate::FilterError::InputOutOfDomain`], the filter unchanged.
+    fn check_input(&self, _u: &SVector<f64, U>, _dt: f64) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// A discrete-time process model `x⁺ = φ(x, u, t, Δt)`.
@@ -62,6 +70,14 @@ pub trait DiscreteProcessModel<const N: usize, const U: usize> {
     /// [`ProcessModel::input_noise_at`].
     fn input_noise_at(&self, _x: &SVector<f64, N>, _t: f64) -> Option<SMatrix<f64, U, U>> {
         None
+    }
+
+    /// Checks that input `u` held over a step of `dt` lies in the model's domain, where
+    /// its discretisation means something; the default accepts every finite input.
+    /// Engines call it before every predict and refuse the step with
+    /// [`crate::FilterError::InputOutOfDomain`], the filter unchanged.
+    fn check_input(&self, _u: &SVector<f64, U>, _dt: f64) -> Result<(), String> {
+        Ok(())
     }
 }
 
@@ -145,6 +161,14 @@ pub trait Propagator<const N: usize, const U: usize> {
     /// ([`ProcessModel::input_noise_at`]).
     fn input_noise_at(&self, _x: &SVector<f64, N>, _t: f64) -> Option<SMatrix<f64, U, U>> {
         None
+    }
+
+    /// Checks that input `u` held over a step of `dt` lies in the model's domain, where
+    /// its discretisation means something; the default accepts every finite input.
+    /// Engines call it before every predict and refuse the step with
+    /// [`crate::FilterError::InputOutOfDomain`], the filter unchanged.
+    fn check_input(&self, _u: &SVector<f64, U>, _dt: f64) -> Result<(), String> {
+        Ok(())
     }
 
     /// The continuous rate `f(x, u, t)` when the linearisation map is the Euler step
@@ -272,6 +296,10 @@ impl<M: ProcessModel<N, U>, const N: usize, const U: usize> Propagator<N, U> for
         self.model.input_noise_at(x, t)
     }
 
+    fn check_input(&self, u: &SVector<f64, U>, dt: f64) -> Result<(), String> {
+        self.model.check_input(u, dt)
+    }
+
     #[inline(always)]
     fn linearization_rate<S: Scalar>(
         &self,
@@ -319,5 +347,9 @@ impl<M: DiscreteProcessModel<N, U>, const N: usize, const U: usize> Propagator<N
 
     fn input_noise_at(&self, x: &SVector<f64, N>, t: f64) -> Option<SMatrix<f64, U, U>> {
         self.0.input_noise_at(x, t)
+    }
+
+    fn check_input(&self, u: &SVector<f64, U>, dt: f64) -> Result<(), String> {
+        self.0.check_input(u, dt)
     }
 }

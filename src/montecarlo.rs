@@ -57,7 +57,7 @@ use crate::stats::chi2_mean_bounds;
 /// assert!(campaign.runs_per_second > 0.0);
 /// ```
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct MonteCarlo {
     /// Number of runs.
     pub runs: usize,

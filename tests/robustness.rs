@@ -68,6 +68,20 @@ fn malformed_logs_are_errors_naming_file_line_and_column() {
             "imu.csv:1:8: column `gx` appears twice",
         ),
         (
+            // The header's own line, after leading comments and blank lines.
+            parse_imu(
+                "imu.csv",
+                b"# exported by a logger\n\n  # columns:\nt,gx,gy,gz,ax,ay\n",
+                ReadOptions::IMU,
+            )
+            .unwrap_err(),
+            "imu.csv:4: missing column `az`",
+        ),
+        (
+            imu_err(&format!("{ok}  # a note\n\n0.01,0,0,0,0,0,zero\n")),
+            "imu.csv:5:7: `az` = \"zero\" is not a number",
+        ),
+        (
             imu_err(&format!("{ok}0.01,0,zero,0,0,0,-9.8\n")),
             "imu.csv:3:3: `gy` = \"zero\" is not a number",
         ),
@@ -101,13 +115,24 @@ fn malformed_logs_are_errors_naming_file_line_and_column() {
         ),
         (
             imu_err(&format!("{ok}0.01,0,0,0,0,0\n")),
-            "imu.csv: CSV error: record 2 (line: 3",
+            "imu.csv:3: 6 fields, but the header has 7",
         ),
         (imu_err(""), "imu.csv: no data rows"),
+        (imu_err(ok), "imu.csv: 1 data row; an IMU log needs at least 2"),
+        (
+            parse_imu("imu.csv", IMU_HEADER.as_bytes(), ReadOptions { max_gap_s: f64::NAN })
+                .unwrap_err(),
+            "max gap = NaN s must be positive",
+        ),
         (
             parse_gps("gps.csv", b"t,lat_deg,lon_deg,h_m\n0,-23,-45,641\n0.1,-123,-45,641\n", ReadOptions::GPS)
                 .unwrap_err(),
             "gps.csv:3:2: `lat_deg` = -123 is outside [-90, 90] deg",
+        ),
+        (
+            parse_gps("gps.csv", b"t,lat_deg,lon_deg,h_m\n0,-23,-45,641\n0.1,-23,-45,-1e6\n", ReadOptions::GPS)
+                .unwrap_err(),
+            "gps.csv:3:4: `h_m` = -1000000 is outside [-2000, 1000000] m",
         ),
         (
             parse_truth(

@@ -75,7 +75,37 @@ pub fn quaternion<S: Scalar>(x: &SVector<S, NX>) -> Vector4<S> {
     Vector4::new(x[QUAT], x[QUAT + 1], x[QUAT + 2], x[QUAT + 3])
 }
 
+/// The largest rotation in one step the attitude integration is trusted with (rad): RK4 on
+/// the quaternion kinematics errs by ≈ θ⁵/2880 a step, 3.5e-4 at 1 rad, and beyond a few
+/// radians a step no longer tells a turn from its alias. (A 2000 °/s full scale at 100 Hz
+/// is 0.35 rad a step.)
+pub const MAX_ROTATION_PER_STEP: f64 = 1.0;
+
+/// The largest specific force accepted (m/s², ≈ 10 000 g): beyond what any vehicle's IMU
+/// measures, so a larger input is a corrupt sample, not a manoeuvre.
+pub const MAX_SPECIFIC_FORCE: f64 = 1.0e5;
+
 impl ProcessModel<NX, NU> for Ins {
+    /// Refuses an input the integration cannot resolve: a rotation of more than
+    /// [`MAX_ROTATION_PER_STEP`] in the step, or a specific force above
+    /// [`MAX_SPECIFIC_FORCE`].
+    fn check_input(&self, u: &SVector<f64, NU>, dt: f64) -> Result<(), String> {
+        let rate = Vector3::new(u[0], u[1], u[2]).norm();
+        if rate * dt > MAX_ROTATION_PER_STEP {
+            return Err(format!(
+                "|ω| = {rate:e} rad/s turns {:e} rad in one step of {dt} s, more than the attitude integration resolves ({MAX_ROTATION_PER_STEP} rad)",
+                rate * dt
+            ));
+        }
+        let force = Vector3::new(u[3], u[4], u[5]).norm();
+        if force > MAX_SPECIFIC_FORCE {
+            return Err(format!(
+                "|f| = {force:e} m/s² exceeds the {MAX_SPECIFIC_FORCE:e} m/s² any vehicle's IMU measures"
+            ));
+        }
+        Ok(())
+    }
+
     // Inlined into the engines' SIMD-dispatched passes (see `ProcessModel`'s docs).
     #[inline(always)]
     fn derivative<S: Scalar>(

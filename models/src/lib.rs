@@ -14,3 +14,4 @@ pub mod rd08;
 pub mod report;
 pub mod rocket;
 pub mod sensors;
+pub mod toml_config;

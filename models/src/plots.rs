@@ -2,9 +2,15 @@
 //!
 //! The font (DejaVu Sans, `data/fonts`) is embedded, so plots render the same on any
 //! machine without system fonts.
+//!
+//! A plot is rendered to a temporary file in the destination's folder and renamed onto the
+//! destination once complete (as [`crate::io::write_atomic`] does for the logs): a failed
+//! plot leaves no partial PNG, and an existing file stays as it was.
 
 use std::path::Path;
 use std::sync::Once;
+
+use crate::io::Temporary;
 
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
@@ -111,20 +117,36 @@ fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - 0.05 * span, hi + 0.05 * span)
 }
 
-/// Draws `panels` stacked vertically, sharing the x axis, into a PNG at `path`.
+/// Draws `panels` stacked vertically, sharing the x axis, into a PNG at `path`, replacing
+/// it atomically: the image is rendered to a temporary file in the same folder (whose name
+/// still ends in `path`'s extension, which picks the image format) and renamed onto `path`
+/// when complete. On error the temporary is removed and `path` is untouched.
 pub fn stacked_plot(
     path: &Path,
     title: &str,
     x_label: &str,
     panels: &[Panel],
 ) -> Result<(), PlotError> {
-    ensure_font();
-    let err = |e: &dyn std::fmt::Display| PlotError {
+    let io_err = |e: std::io::Error| PlotError {
         path: path.display().to_string(),
         message: e.to_string(),
     };
+    // Created here so that the name is this writer's; the backend then overwrites it.
+    let (temporary, file) = Temporary::create(path, true).map_err(io_err)?;
+    drop(file);
+    render(temporary.path(), title, x_label, panels).map_err(|message| PlotError {
+        path: path.display().to_string(),
+        message,
+    })?;
+    temporary.commit().map_err(io_err)
+}
+
+/// Renders the plot into `file`; every drawing area is dropped (and so flushed) on return.
+fn render(file: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Result<(), String> {
+    ensure_font();
+    let err = |e: &dyn std::fmt::Display| e.to_string();
     let height = 120 + 260 * panels.len().max(1) as u32;
-    let root = BitMapBackend::new(path, (1000, height)).into_drawing_area();
+    let root = BitMapBackend::new(file, (1000, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let root = root
         .titled(title, ("sans-serif", 24))
@@ -190,15 +212,11 @@ pub fn stacked_plot(
 mod tests {
     use super::*;
 
-    #[test]
-    fn writes_a_png_with_two_panels() {
-        let dir = std::env::temp_dir().join(format!("fusekit-plot-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("t.png");
+    fn sine_panels() -> [Panel; 2] {
         let sine: Vec<_> = (0..100)
             .map(|i| (i as f64 * 0.1, (i as f64 * 0.1).sin()))
             .collect();
-        let panels = [
+        [
             Panel {
                 y_label: "a".into(),
                 series: vec![Series::solid("sin", sine.clone(), 0)],
@@ -207,10 +225,49 @@ mod tests {
                 y_label: "b".into(),
                 series: vec![Series::dashed("sin", sine, 1)],
             },
-        ];
-        stacked_plot(&path, "test", "t (s)", &panels).unwrap();
+        ]
+    }
+
+    /// The names in `dir`, sorted.
+    fn listing(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn writes_a_png_with_two_panels_and_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("fusekit-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.png");
+        // An old file at the destination is replaced.
+        std::fs::write(&path, b"old").unwrap();
+        stacked_plot(&path, "test", "t (s)", &sine_panels()).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[1..4], b"PNG");
+        assert_eq!(listing(&dir), ["t.png"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_failed_plot_leaves_the_destination_and_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("fusekit-plot-fail-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // The image renders, but cannot replace a directory: the rename fails.
+        let path = dir.join("busy.png");
+        std::fs::create_dir_all(&path).unwrap();
+        std::fs::write(path.join("inside"), b"kept").unwrap();
+        let err = stacked_plot(&path, "test", "t (s)", &sine_panels()).unwrap_err();
+        assert!(err.path.ends_with("busy.png"), "{err}");
+        assert_eq!(listing(&dir), ["busy.png"]);
+        assert_eq!(std::fs::read(path.join("inside")).unwrap(), b"kept");
+        // A folder that does not exist: an error, nothing written.
+        let missing = dir.join("no-such-folder").join("p.png");
+        assert!(stacked_plot(&missing, "test", "t (s)", &sine_panels()).is_err());
+        assert_eq!(listing(&dir), ["busy.png"]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

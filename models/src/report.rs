@@ -34,13 +34,42 @@ pub fn comparison_table(runs: &[NamedRun]) -> String {
     )
 }
 
-/// Writes `estimates_{stem}.csv` and, if the run fused any GPS fix,
-/// `innovations_{stem}.csv` into `dir`; returns the files written.
+/// The files of the run `stem`: `estimates_{stem}.csv` and `innovations_{stem}.csv`.
+pub fn run_files(stem: &str) -> [String; 2] {
+    [
+        format!("estimates_{stem}.csv"),
+        format!("innovations_{stem}.csv"),
+    ]
+}
+
+/// The figures [`write_figures`] may write (the engines' side-by-side ones only for more
+/// than one aided run).
+pub const FIGURE_FILES: [&str; 12] = [
+    "fig03_trajectory.png",
+    "fig04_body_rates.png",
+    "fig05_angle_of_attack.png",
+    "fig06_gyro_bias.png",
+    "fig07_accel_bias.png",
+    "fig08_velocity_error.png",
+    "fig09_position_error.png",
+    "fig10_attitude_error.png",
+    "fig10_quaternion_error.png",
+    "fig11_engines_velocity.png",
+    "fig12_engines_position.png",
+    "fig13_engines_attitude.png",
+];
+
+/// The comparison's table file.
+pub const TABLE_FILE: &str = "table.md";
+
+/// Writes the run's estimates and, if it fused any GPS fix, its innovations into `dir`
+/// under the names of [`run_files`]; returns the files written.
 pub fn write_run(dir: &Path, stem: &str, run: &FilterRun) -> Result<Vec<PathBuf>, IoError> {
-    let mut files = vec![dir.join(format!("estimates_{stem}.csv"))];
+    let [estimates, innovations] = run_files(stem);
+    let mut files = vec![dir.join(estimates)];
     write_estimates(&files[0], &run.estimates)?;
     if !run.innovations.is_empty() {
-        files.push(dir.join(format!("innovations_{stem}.csv")));
+        files.push(dir.join(innovations));
         write_innovations(&files[1], &run.innovations)?;
     }
     Ok(files)
@@ -59,7 +88,7 @@ pub fn write_comparison(
     for r in runs {
         files.extend(write_run(dir, &r.stem(), &r.run)?);
     }
-    let table = dir.join("table.md");
+    let table = dir.join(TABLE_FILE);
     write_text(&table, &comparison_table(runs))?;
     files.push(table);
     if plots {
@@ -270,6 +299,10 @@ pub fn write_figures(
 ) -> Result<Vec<PathBuf>, PlotError> {
     let mut files = Vec::new();
     let mut save = |name: &str, title: &str, panels: Vec<Panel>| -> Result<(), PlotError> {
+        debug_assert!(
+            FIGURE_FILES.contains(&name),
+            "{name} is not in FIGURE_FILES"
+        );
         let path = dir.join(name);
         stacked_plot(&path, title, "t (s)", &panels)?;
         files.push(path);

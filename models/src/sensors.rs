@@ -9,7 +9,9 @@
 //! should then be sampled finely enough for linear interpolation to be accurate).
 //!
 //! Models: `gyro = ω_ib + b_g + σ_g n`, `accel = f_b + b_a + σ_a n`, `gps = [φ, λ, h] + σ_gps n`
-//! with `n ~ N(0, I)` independent per sample and axis, and `b_g`, `b_a` constant.
+//! with `n ~ N(0, I)` independent per sample and axis, and `b_g`, `b_a` constant. Each IMU
+//! axis then saturates: a reading beyond [`SensorConfig::full_scale`] is clipped to ±full
+//! scale, as a real IMU's is, and [`SensorLog::saturated`] counts the samples clipped.
 //!
 //! Randomness is a [`ChaCha8Rng`] seeded with [`SensorConfig::seed`]; biases, IMU noise and
 //! GPS noise use separate ChaCha streams, so changing the GPS rate does not change the IMU
@@ -51,8 +53,11 @@ impl ImuTruth for TruthSample {
 }
 
 /// How the constant biases are chosen.
+///
+/// In a config file: `bias = { kind = "plus_sigma_multiple" }`, `{ kind = "random" }` or
+/// `{ kind = "fixed", gyro = [..], accel = [..] }`; any other key is an error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", from = "BiasModelFile")]
 pub enum BiasModel {
     /// The paper's choice: `+k σ` on every axis (`k` = [`SensorConfig::bias_sigma_multiple`]).
     PlusSigmaMultiple,
@@ -67,9 +72,76 @@ pub enum BiasModel {
     },
 }
 
+/// [`BiasModel`] as read from a file. serde ignores extra keys beside the tag of a unit
+/// variant even with `deny_unknown_fields`; as (empty) struct variants they are refused.
+#[derive(Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+enum BiasModelFile {
+    PlusSigmaMultiple {},
+    Random {},
+    Fixed { gyro: [f64; 3], accel: [f64; 3] },
+}
+
+impl From<BiasModelFile> for BiasModel {
+    fn from(file: BiasModelFile) -> Self {
+        match file {
+            BiasModelFile::PlusSigmaMultiple {} => BiasModel::PlusSigmaMultiple,
+            BiasModelFile::Random {} => BiasModel::Random,
+            BiasModelFile::Fixed { gyro, accel } => BiasModel::Fixed { gyro, accel },
+        }
+    }
+}
+
+/// The IMU's measurement range per axis: a reading beyond it is clipped to ±full scale.
+///
+/// The defaults, ±2000 °/s and ±50 g, leave a wide margin over a sounding rocket's motion:
+/// the simulated RD-08 flight peaks at about 0.55 rad/s (32 °/s, pitch axis) and 119 m/s²
+/// (12 g, thrust axis).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ImuFullScale {
+    /// Gyro full scale, every axis (rad/s).
+    pub gyro_rad_s: f64,
+    /// Accelerometer full scale, every axis (m/s²).
+    pub accel_m_s2: f64,
+}
+
+impl Default for ImuFullScale {
+    /// ±2000 °/s (34.9 rad/s) and ±50 g (490.3325 m/s², standard gravity).
+    fn default() -> Self {
+        ImuFullScale {
+            gyro_rad_s: 2000f64.to_radians(),
+            accel_m_s2: 50.0 * 9.80665,
+        }
+    }
+}
+
+impl ImuFullScale {
+    /// An error unless both full scales are positive and finite.
+    pub fn validate(&self) -> Result<(), SensorError> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if !ok(self.gyro_rad_s) {
+            return Err(SensorError::Config {
+                field: "full_scale.gyro_rad_s",
+                reason: "must be finite and > 0",
+            });
+        }
+        if !ok(self.accel_m_s2) {
+            return Err(SensorError::Config {
+                field: "full_scale.accel_m_s2",
+                reason: "must be finite and > 0",
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Sensor parameters. `Default` is the paper's Table 2.
+///
+/// The seed is not part of the serialised form: a scenario's top-level seed drives the
+/// sensors (one seed per run), so a `seed` key here is an unknown-field error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SensorConfig {
     /// IMU rate (Hz).
     pub imu_rate_hz: f64,
@@ -85,13 +157,16 @@ pub struct SensorConfig {
     pub bias_sigma_multiple: f64,
     /// How the biases are chosen.
     pub bias: BiasModel,
-    /// RNG seed.
+    /// The IMU's measurement range (readings beyond it are clipped).
+    pub full_scale: ImuFullScale,
+    /// RNG seed; not read from or written to a config file (see the type's docs).
+    #[serde(skip)]
     pub seed: u64,
 }
 
 impl Default for SensorConfig {
     /// Table 2: σ_a = [0.03, 0.03, 0.044] m/s², σ_g = 0.1564 °/s, GPS [1e-4°, 1e-4°, 20 m],
-    /// 100 Hz IMU, 10 Hz GPS, biases +5σ on every axis, seed 0.
+    /// 100 Hz IMU, 10 Hz GPS, biases +5σ on every axis, the [`ImuFullScale`] default, seed 0.
     fn default() -> Self {
         let sg = 0.1564f64.to_radians();
         let sp = 0.0001f64.to_radians();
@@ -103,6 +178,7 @@ impl Default for SensorConfig {
             gps_noise_std: [sp, sp, 20.0],
             bias_sigma_multiple: 5.0,
             bias: BiasModel::PlusSigmaMultiple,
+            full_scale: ImuFullScale::default(),
             seed: 0,
         }
     }
@@ -143,6 +219,9 @@ pub struct SensorLog {
     pub true_gyro_bias: Vector3<f64>,
     /// The constant accelerometer bias (m/s²).
     pub true_accel_bias: Vector3<f64>,
+    /// IMU samples with at least one axis clipped to its full scale.
+    #[serde(default)]
+    pub saturated: usize,
 }
 
 /// Why sensors could not be simulated.
@@ -226,7 +305,10 @@ fn grid(t0: f64, t1: f64, rate: f64) -> impl Iterator<Item = f64> {
 }
 
 impl SensorConfig {
-    fn validate(&self) -> Result<(), SensorError> {
+    /// An error naming the first invalid value: a rate that is not positive and finite, a
+    /// noise σ that is negative or not finite, a negative or non-finite
+    /// `bias_sigma_multiple`, a non-finite fixed bias, or an invalid full scale.
+    pub fn validate(&self) -> Result<(), SensorError> {
         let bad = |field, reason| Err(SensorError::Config { field, reason });
         if !(self.imu_rate_hz > 0.0 && self.imu_rate_hz.is_finite()) {
             return bad("imu_rate_hz", "must be finite and > 0");
@@ -246,7 +328,7 @@ impl SensorConfig {
                 return bad("bias", "fixed biases must be finite");
             }
         }
-        Ok(())
+        self.full_scale.validate()
     }
 
     /// The constant biases `(gyro rad/s, accel m/s²)` this configuration gives.
@@ -319,12 +401,20 @@ pub fn simulate_sensors<T: ImuTruth>(
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     rng.set_stream(1);
     let mut hint = 0;
+    let mut saturated = 0;
+    let (fs_g, fs_a) = (cfg.full_scale.gyro_rad_s, cfg.full_scale.accel_m_s2);
     let imu = grid(t0, t1, cfg.imu_rate_hz)
         .map(|t| {
             let p = resample(truth, t, &mut hint);
             let gyro = p.w + bg + normal3(&mut rng).component_mul(&sg);
             let accel = p.f + ba + normal3(&mut rng).component_mul(&sa);
-            ImuSample { t, gyro, accel }
+            let clipped = gyro.amax() > fs_g || accel.amax() > fs_a;
+            saturated += usize::from(clipped);
+            ImuSample {
+                t,
+                gyro: gyro.map(|x| x.clamp(-fs_g, fs_g)),
+                accel: accel.map(|x| x.clamp(-fs_a, fs_a)),
+            }
         })
         .collect();
 
@@ -349,6 +439,7 @@ pub fn simulate_sensors<T: ImuTruth>(
         gps,
         true_gyro_bias: bg,
         true_accel_bias: ba,
+        saturated,
     })
 }
 
@@ -552,6 +643,188 @@ mod tests {
         let s = toml::to_string(&fixed).unwrap();
         let back: SensorConfig = toml::from_str(&s).unwrap();
         assert_eq!(back, fixed);
+    }
+
+    #[test]
+    fn the_seed_is_not_part_of_the_config_file_and_unknown_keys_are_refused() {
+        let cfg = SensorConfig {
+            seed: 7,
+            ..SensorConfig::default()
+        };
+        let text = toml::to_string(&cfg).unwrap();
+        assert!(!text.contains("seed"), "{text}");
+        assert!(text.contains("[full_scale]"), "{text}");
+        let back: SensorConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back.seed, 0);
+        assert_eq!(back, SensorConfig::default());
+        for bad in [
+            "seed = 5\n",
+            "imu_rate = 100.0\n",
+            "[full_scale]\ngyro = 1.0\n",
+            "[bias]\nkind = \"random\"\nsize = 2.0\n",
+            "[bias]\nkind = \"fixed\"\ngyro = [0.0, 0.0, 0.0]\naccel = [0.0, 0.0, 0.0]\nextra = 1\n",
+        ] {
+            let err = toml::from_str::<SensorConfig>(bad).unwrap_err().to_string();
+            assert!(err.contains("unknown field"), "{bad:?} gave {err}");
+        }
+        let partial: SensorConfig = toml::from_str("[full_scale]\naccel_m_s2 = 160.0\n").unwrap();
+        assert_eq!(partial.full_scale.accel_m_s2, 160.0);
+        assert_eq!(partial.full_scale.gyro_rad_s, 2000f64.to_radians());
+        // In a scenario, the sensors' seed is the scenario's: `[sensors] seed` is refused.
+        let err = crate::rd08::Scenario::from_toml_str("seed = 3\n[sensors]\nseed = 5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("unknown field `seed`"), "{err}");
+    }
+
+    #[test]
+    fn readings_beyond_full_scale_are_clipped_and_counted() {
+        // gx ramps 0.01 t rad/s (y axis of `Still`), ax ramps 0.1 t m/s².
+        let truth = still(1_001, 100.0);
+        let quiet = SensorConfig {
+            accel_noise_std: [0.0; 3],
+            gyro_noise_std: [0.0; 3],
+            ..SensorConfig::default()
+        };
+        let log = simulate_sensors(&truth, &quiet).unwrap();
+        assert_eq!(log.saturated, 0, "the default full scale holds this truth");
+        let cfg = SensorConfig {
+            full_scale: ImuFullScale {
+                gyro_rad_s: 0.05,
+                accel_m_s2: 9.8,
+            },
+            ..quiet
+        };
+        let log = simulate_sensors(&truth, &cfg).unwrap();
+        // |az| = 9.79 < 9.8 holds; ax = 0.1 t exceeds 9.8 only near t = 98 s (never here);
+        // gy = 0.01 t exceeds 0.05 rad/s after t = 5 s.
+        let expected = truth.iter().filter(|s| 0.01 * s.t > 0.05).count();
+        assert!(expected > 400, "{expected}");
+        assert_eq!(log.saturated, expected);
+        for (m, s) in log.imu.iter().zip(&truth) {
+            let want = (0.01 * s.t).min(0.05);
+            assert_eq!(m.gyro[1], want, "t = {}", s.t);
+            assert!(m.accel.amax() <= 9.8 && m.gyro.amax() <= 0.05);
+        }
+        // Negative readings clip at −full scale (the accelerometer's z reads −9.79).
+        let tight = SensorConfig {
+            full_scale: ImuFullScale {
+                gyro_rad_s: 1.0,
+                accel_m_s2: 5.0,
+            },
+            ..quiet
+        };
+        let log = simulate_sensors(&truth, &tight).unwrap();
+        assert_eq!(log.saturated, log.imu.len());
+        assert!(log.imu.iter().all(|m| m.accel[2] == -5.0));
+    }
+
+    #[test]
+    fn validate_names_the_bad_value() {
+        assert_eq!(SensorConfig::default().validate(), Ok(()));
+        let field = |cfg: SensorConfig| match cfg.validate() {
+            Err(SensorError::Config { field, .. }) => field,
+            other => panic!("{other:?}"),
+        };
+        let d = SensorConfig::default;
+        let fs = |gyro_rad_s, accel_m_s2| ImuFullScale {
+            gyro_rad_s,
+            accel_m_s2,
+        };
+        let cases = [
+            (
+                SensorConfig {
+                    imu_rate_hz: 0.0,
+                    ..d()
+                },
+                "imu_rate_hz",
+            ),
+            (
+                SensorConfig {
+                    imu_rate_hz: f64::NAN,
+                    ..d()
+                },
+                "imu_rate_hz",
+            ),
+            (
+                SensorConfig {
+                    gps_rate_hz: -10.0,
+                    ..d()
+                },
+                "gps_rate_hz",
+            ),
+            (
+                SensorConfig {
+                    gyro_noise_std: [0.1, -0.1, 0.1],
+                    ..d()
+                },
+                "*_noise_std",
+            ),
+            (
+                SensorConfig {
+                    accel_noise_std: [0.1, 0.1, f64::NAN],
+                    ..d()
+                },
+                "*_noise_std",
+            ),
+            (
+                SensorConfig {
+                    gps_noise_std: [f64::INFINITY, 0.0, 0.0],
+                    ..d()
+                },
+                "*_noise_std",
+            ),
+            (
+                SensorConfig {
+                    bias_sigma_multiple: -1.0,
+                    ..d()
+                },
+                "bias_sigma_multiple",
+            ),
+            (
+                SensorConfig {
+                    full_scale: fs(0.0, 100.0),
+                    ..d()
+                },
+                "full_scale.gyro_rad_s",
+            ),
+            (
+                SensorConfig {
+                    full_scale: fs(f64::NAN, 100.0),
+                    ..d()
+                },
+                "full_scale.gyro_rad_s",
+            ),
+            (
+                SensorConfig {
+                    full_scale: fs(1.0, -1.0),
+                    ..d()
+                },
+                "full_scale.accel_m_s2",
+            ),
+            (
+                SensorConfig {
+                    full_scale: fs(1.0, f64::INFINITY),
+                    ..d()
+                },
+                "full_scale.accel_m_s2",
+            ),
+        ];
+        for (cfg, expected) in cases {
+            assert_eq!(field(cfg.clone()), expected, "{cfg:?}");
+            // simulate_sensors refuses the same configuration.
+            assert!(matches!(
+                simulate_sensors(&still(10, 100.0), &cfg),
+                Err(SensorError::Config { .. })
+            ));
+        }
+        // Zero noise and zero bias multiple are valid (an ideal IMU).
+        let ideal = SensorConfig {
+            gyro_noise_std: [0.0; 3],
+            bias_sigma_multiple: 0.0,
+            ..d()
+        };
+        assert_eq!(ideal.validate(), Ok(()));
     }
 
     #[test]

@@ -259,6 +259,9 @@ where
         if dt == 0.0 {
             return Ok(());
         }
+        self.propagator
+            .check_input(u, dt)
+            .map_err(|what| FilterError::InputOutOfDomain { what })?;
         // Inside `predict`'s dispatch already: no second one for the RK4 step.
         let mut x = self.propagator.propagate(&self.x, u, self.t, dt);
         let (mut phi, mut g) = (SMatrix::<f64, K, K>::zeros(), SMatrix::<f64, K, U>::zeros());

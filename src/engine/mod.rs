@@ -247,7 +247,7 @@ impl<const U: usize, const D: usize> ProcessNoise<U, D> {
 
 /// The numerical policy of the Kalman engines.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct KalmanConfig {
     /// Covariance update form.
     pub update: CovarianceUpdate,

@@ -28,7 +28,7 @@ use crate::stats::chi2_quantile;
 
 /// How sigma points are placed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "kind")]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
 pub enum SigmaPoints {
     /// Van der Merwe's scaled points: `λ = α²(D + κ) − D`, `2D + 1` points.
     Merwe {
@@ -123,7 +123,7 @@ impl SigmaPoints {
 
 /// What to do when a covariance fails its Cholesky factorisation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "kind")]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
 pub enum CholeskyRepair {
     /// Report [`FilterError::NotPositiveDefinite`]; the filter is unchanged.
     Error,
@@ -143,7 +143,7 @@ impl Default for CholeskyRepair {
 
 /// The UKF's numerical policy.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct UkfConfig {
     /// Sigma-point rule.
     pub sigma_points: SigmaPoints,
@@ -475,6 +475,9 @@ where
         if dt == 0.0 {
             return Ok(());
         }
+        self.propagator
+            .check_input(u, dt)
+            .map_err(|what| FilterError::InputOutOfDomain { what })?;
         let (x0, p0) = (self.x, self.p);
         let (_, repaired) = self.draw(&x0, &p0)?;
         let (propagator, t) = (&self.propagator, self.t);

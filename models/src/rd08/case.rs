@@ -64,6 +64,8 @@ impl Rd08Case {
                 gps,
                 true_gyro_bias: gyro_bias,
                 true_accel_bias: accel_bias,
+                // A log read back: its saturation is the reader's to report.
+                saturated: 0,
             },
             truth: states,
         })
@@ -97,10 +99,23 @@ pub enum CaseError {
         /// Its speed (m/s).
         speed: f64,
     },
-    /// The runner refused the streams or stopped on a filter error (with the time, the
-    /// stream and the sample).
+    /// The runner refused the streams, or the pad alignment stopped on a filter error
+    /// (with the time, the stream and the sample).
     #[error("{0}")]
     Run(Box<fusekit::run::RunError<NX, NE>>),
+    /// The flight stopped on a filter error ([`fusekit::run::RunError::Filter`]: the time,
+    /// the stream and the sample); `partial` holds what the run computed until then.
+    #[error("{source}")]
+    Stopped {
+        /// The runner's error.
+        source: Box<fusekit::run::RunError<NX, NE>>,
+        /// The estimates and innovations up to the failed step.
+        partial: Box<crate::rd08::FilterRun>,
+    },
+    /// A pad alignment was asked for, but the IMU does not show the vehicle at rest over
+    /// the wait.
+    #[error(transparent)]
+    ImuNotAtRest(#[from] crate::rd08::pad::ImuNotAtRest),
     /// A pad alignment was asked for, but the IMU log does not reach back far enough.
     #[error("pad alignment of {wait} s needs IMU data from t = {needed} s, but the log starts at t = {first} s")]
     NoPadData {

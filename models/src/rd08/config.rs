@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::ins::{Gps, Ins, InsSpace, GYRO_BIAS, NE, NU, NX};
 use crate::rd08::pad::PadAlignment;
 use crate::sensors::SensorConfig;
+use crate::toml_config::TomlError;
 
 /// The INS with any engine, chosen at run time ([`Scenario::engine`]).
 pub type InsEngine = fusekit::Engine<Continuous<Ins>, InsSpace, NX, NE, NU>;
@@ -71,7 +72,7 @@ pub enum InitialError {
 
 /// Initial 1σ of the estimate (Table 3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct InitialSigma {
     /// `σ_vN, σ_vE, σ_vD` (m/s).
     pub velocity: [f64; 3],
@@ -99,7 +100,7 @@ impl Default for InitialSigma {
 
 /// The RD-08 scenario: everything a run needs besides the vehicle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Scenario {
     /// Seed of the sensor noise and of the initial-estimate draw.
     pub seed: u64,
@@ -122,8 +123,10 @@ pub struct Scenario {
     /// The UKF's policy for a covariance that loses positive definiteness.
     pub cholesky_repair: CholeskyRepair,
     /// Also run the fixed-interval smoother (RTS; unscented RTS for the UKF) over the run.
-    /// It keeps every predict step in memory: ≈ 6.4 kB a step for the 16-state EKF, so an
-    /// hour at 100 Hz holds ≈ 2.3 GB.
+    /// It keeps every predict step in memory (6.4 kB a step for the EKF's 16-state chart,
+    /// 5.6 kB for the 15-state ones) besides the filtered, the smoothed and the regridded
+    /// estimates (1.9 kB each): ≈ 12 kB a step, so an hour at 100 Hz holds ≈ 4.4 GB
+    /// (`fusekit run --smooth` refuses a run above its `--smooth-memory-gib`).
     pub smoother: bool,
     /// The pre-launch wait on the pad (off by default: the paper's cold start).
     pub pad: PadAlignment,
@@ -148,29 +151,62 @@ impl Default for Scenario {
     }
 }
 
-/// A scenario file that could not be read.
+/// A scenario file that could not be read, or a scenario with a value outside its domain.
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
-    /// The TOML text does not parse or does not fit the schema.
+    /// The TOML text does not parse or does not fit the schema (an unknown key included).
     #[error("scenario TOML: {0}")]
-    Toml(#[from] toml::de::Error),
-    /// A value outside its domain.
+    Toml(#[from] TomlError),
+    /// A value outside its domain: the key and why.
     #[error("scenario: {0}")]
     Invalid(String),
 }
 
 impl Scenario {
-    /// Parses a scenario from TOML; missing keys take the paper's values.
+    /// Parses a scenario from TOML and [validates](Scenario::validate) it; missing keys take
+    /// the paper's values, an unknown key is an error that names it (and the valid key
+    /// nearest to it).
     pub fn from_toml_str(text: &str) -> Result<Self, ScenarioError> {
-        let s: Scenario = toml::from_str(text)?;
-        if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
-            return Err(ScenarioError::Invalid(format!(
-                "duration_s = {} must be positive",
-                s.duration_s
-            )));
-        }
-        s.pad.validate().map_err(ScenarioError::Invalid)?;
+        let s: Scenario = crate::toml_config::parse(text)?;
+        s.validate()?;
         Ok(s)
+    }
+
+    /// Checks every value against its domain: the one check every command makes, on the
+    /// file and again after command-line overrides, so that a written `scenario.toml` is
+    /// always one [`Scenario::from_toml_str`] accepts.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let invalid = |m: String| Err(ScenarioError::Invalid(m));
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return invalid(format!(
+                "duration_s = {} must be positive and finite",
+                self.duration_s
+            ));
+        }
+        if let Some(p) = self.filter.gate_probability {
+            if !(p > 0.0 && p < 1.0) {
+                return invalid(format!(
+                    "filter.gate_probability = {p} must be in (0, 1) (omit it for no gate)"
+                ));
+            }
+        }
+        let s = &self.initial_sigma;
+        let sigmas = s.velocity.iter().chain(&s.position).chain(&s.quaternion);
+        if let Some(v) = sigmas.into_iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+            return invalid(format!("initial_sigma: σ = {v} must be finite and ≥ 0"));
+        }
+        for (key, v) in [
+            ("gyro_bias_factor", s.gyro_bias_factor),
+            ("accel_bias_factor", s.accel_bias_factor),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return invalid(format!("initial_sigma.{key} = {v} must be finite and ≥ 0"));
+            }
+        }
+        self.sensors
+            .validate()
+            .map_err(|e| ScenarioError::Invalid(format!("sensors: {e}")))?;
+        self.pad.validate().map_err(ScenarioError::Invalid)
     }
 
     /// The GPS measurement model of the sensor configuration (R of eq. 28).

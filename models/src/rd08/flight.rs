@@ -16,10 +16,13 @@ use crate::rd08::case::{CaseError, Rd08Case};
 use crate::rd08::config::{InsEngine, Scenario};
 use crate::rd08::imu::{imu_inputs, last_imu_time};
 use crate::rd08::metrics::{run_metrics, RunMetrics};
-use crate::rd08::pad::{align, PadReport, Survey};
+use crate::rd08::pad::{align, check_at_rest, PadReport, Survey};
 use crate::rd08::record::{FilterRun, UNAIDED_LABEL};
 use crate::rocket::TruthSample;
 use crate::sensors::{GpsFix, ImuSample, SensorError};
+
+/// The name of the GPS stream in the runner's errors.
+pub const GPS_STREAM: &str = "gps";
 
 /// Stamps within 1 ns of an IMU time are that time (logs written in decimal).
 const TIME_TOLERANCE: f64 = 1e-9;
@@ -81,7 +84,7 @@ where
     let inputs = imu_inputs(imu).map_err(RunError::<NX, NE>::from)?;
     let from = filter.time();
     let mut gps = Stream::new(
-        "gps",
+        GPS_STREAM,
         *model,
         fixes.iter().map(|f| f.t).collect(),
         fixes.iter().map(gps_vector).collect(),
@@ -94,16 +97,42 @@ where
         ..RunConfig::default()
     };
     let mut streams: Vec<&mut dyn MeasurementSource<F, NX, NE, NU>> = vec![&mut gps];
-    let (record, timing) = match recording {
-        Recording::Final => (
-            run(filter, &inputs, &mut streams, &config, observer)?,
-            Timing::default(),
-        ),
+    let mut timing = Timing::default();
+    let result = match recording {
+        Recording::Final => run(filter, &inputs, &mut streams, &config, observer),
         Recording::Every(_) => {
-            let mut timed = (Timing::default(), observer);
-            let record = run(filter, &inputs, &mut streams, &config, &mut timed)?;
-            (record, timed.0)
+            let mut timed = (&mut timing, observer);
+            run(filter, &inputs, &mut streams, &config, &mut timed)
         }
+    };
+    let record = match result {
+        Ok(record) => record,
+        Err(RunError::Filter {
+            t,
+            stream,
+            index,
+            source,
+            mut partial,
+        }) => {
+            let estimates = std::mem::take(&mut partial.estimates);
+            let steps = partial.steps;
+            return Err(CaseError::Stopped {
+                source: Box::new(RunError::Filter {
+                    t,
+                    stream,
+                    index,
+                    source,
+                    partial,
+                }),
+                partial: Box::new(FilterRun {
+                    estimates,
+                    innovations: gps.take_innovations(),
+                    steps,
+                    ..FilterRun::default()
+                }),
+            });
+        }
+        Err(e) => return Err(e.into()),
     };
     Ok(FilterRun {
         estimates: record.estimates,
@@ -142,6 +171,7 @@ pub fn fly_filter(
 ) -> Result<(InsEngine, FilterRun), CaseError> {
     let mut filter = scenario.build_filter_at(x0_hat, data.start)?;
     let pad = if scenario.pad.duration_s > 0.0 {
+        check_at_rest(data.imu, data.start, data.ignition, &data.survey)?;
         align(
             &mut filter,
             data.imu,
@@ -171,13 +201,38 @@ pub fn fly_filter(
         data.end,
         Recording::Every(1),
         observer,
-    )?;
+    )
+    .map_err(|e| index_in_log(e, first))?;
     run.pad = pad;
     run.gps_unused = first;
     if scenario.smoother {
         smooth_flight(&filter, &mut run)?;
     }
     Ok((filter, run))
+}
+
+/// `e` with a GPS sample index of the fixes from `first` on made an index into the whole
+/// log, so that an error names the fix the user can find.
+fn index_in_log(mut e: CaseError, first: usize) -> CaseError {
+    let error = match &mut e {
+        CaseError::Run(error) | CaseError::Stopped { source: error, .. } => error,
+        _ => return e,
+    };
+    match &mut **error {
+        RunError::Filter {
+            stream: Some(stream),
+            index,
+            ..
+        }
+        | RunError::OutOfSpan { stream, index, .. }
+        | RunError::InvalidSample { stream, index, .. }
+            if stream == GPS_STREAM =>
+        {
+            *index += first
+        }
+        _ => {}
+    }
+    e
 }
 
 impl Scenario {
@@ -263,10 +318,8 @@ impl Scenario {
         engines: &[EngineKind],
         observer: &mut dyn FlightObserver,
     ) -> Result<Vec<NamedRun>, CaseError> {
-        let mut plan: Vec<(String, EngineKind, bool)> = engines
-            .iter()
-            .map(|&e| (format!("{} + GPS", e.name().to_uppercase()), e, true))
-            .collect();
+        let mut plan: Vec<(String, EngineKind, bool)> =
+            engines.iter().map(|&e| (aided_label(e), e, true)).collect();
         if let Some(&first) = engines.first() {
             plan.push((UNAIDED_LABEL.to_string(), first, false));
         }
@@ -285,10 +338,9 @@ impl Scenario {
             };
             let (run, metrics) = scenario.run_observed(case, with_gps, observer)?;
             let smoothed = run.smoothed_run().map(|s| {
-                let name = engine.smoother_name();
                 let metrics = run_metrics(&s, &case.truth, case.bias_sizes());
                 NamedRun {
-                    label: format!("{label} + {name}"),
+                    label: smoothed_label(engine),
                     run: s,
                     metrics,
                 }
@@ -316,11 +368,23 @@ pub struct NamedRun {
 }
 
 impl NamedRun {
-    /// The label as a file-name stem: "EKF + GPS" → "ekf_gps".
+    /// The label as a file-name stem ([`label_stem`]).
     pub fn stem(&self) -> String {
-        self.label
-            .to_lowercase()
-            .replace(" + ", "_")
-            .replace(' ', "_")
+        label_stem(&self.label)
     }
+}
+
+/// The label of `engine`'s GPS-aided run in a comparison: "EKF + GPS".
+pub fn aided_label(engine: EngineKind) -> String {
+    format!("{} + GPS", engine.name().to_uppercase())
+}
+
+/// The label of `engine`'s smoothed run in a comparison: "EKF + GPS + RTS".
+pub fn smoothed_label(engine: EngineKind) -> String {
+    format!("{} + {}", aided_label(engine), engine.smoother_name())
+}
+
+/// A run label as a file-name stem: "EKF + GPS" → "ekf_gps".
+pub fn label_stem(label: &str) -> String {
+    label.to_lowercase().replace(" + ", "_").replace(' ', "_")
 }

@@ -40,7 +40,7 @@ pub const MAX_PAD_S: f64 = 3600.0;
 
 /// The pre-launch phase.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct PadAlignment {
     /// How long the rocket waits on the pad before ignition (s); 0 is the paper's cold
     /// start. At most [`MAX_PAD_S`].
@@ -256,6 +256,75 @@ pub struct PadReport {
     pub updates: usize,
     /// Pseudo-measurements rejected by the gate (survey fixes included).
     pub rejected: usize,
+}
+
+/// How long each window of the at-rest check is (s).
+const REST_WINDOW_S: f64 = 0.5;
+/// Largest departure of a window's mean |f| from normal gravity on a vehicle at rest
+/// (m/s²): far above the sensor noise and biases of Table 2 (‖b_a‖ ≈ 0.3 m/s²), far below
+/// the thrust of a motor (RD-08: ≈ 10 g).
+const REST_FORCE_TOLERANCE: f64 = 1.0;
+/// Largest mean |ω| of a window on a vehicle at rest (rad/s, ≈ 11 °/s): above the gyro
+/// biases and noise of Table 2 (‖b_g‖ ≈ 0.024 rad/s) with a wide margin for pad vibration.
+const REST_RATE_LIMIT: f64 = 0.2;
+
+/// The IMU does not show the vehicle at rest over a pad wait (a log without a pad wait,
+/// e.g. one that starts at ignition).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("pad alignment of {wait} s assumes the vehicle at rest, but over the IMU samples from t = {t} s (sample {index}) the mean specific force is {specific_force:.3} m/s² (gravity: {gravity:.3}) and the mean rate {rate:.4} rad/s: the log has no pad wait there (set pad.duration_s = 0)")]
+pub struct ImuNotAtRest {
+    /// The configured wait (s).
+    pub wait: f64,
+    /// The first time of the window that moves (s).
+    pub t: f64,
+    /// The index of its first IMU sample.
+    pub index: usize,
+    /// The window's mean |f| (m/s²).
+    pub specific_force: f64,
+    /// The window's mean |ω| (rad/s).
+    pub rate: f64,
+    /// Normal gravity at the pad (m/s²).
+    pub gravity: f64,
+}
+
+/// Checks that the IMU shows the vehicle at rest over `[from, to]`, the pad wait: the
+/// mean |f| of every half-second window within [`REST_FORCE_TOLERANCE`] of normal gravity
+/// at the `survey`'s site, and its mean |ω| below [`REST_RATE_LIMIT`]. The pad alignment's
+/// zero-velocity pseudo-measurements assume it; a log that starts at ignition would
+/// otherwise be aligned through powered flight.
+pub fn check_at_rest(
+    imu: &[ImuSample],
+    from: f64,
+    to: f64,
+    survey: &Survey,
+) -> Result<(), ImuNotAtRest> {
+    const TOL: f64 = 1e-9;
+    let gravity = normal_gravity(survey.site[0], survey.site[2]);
+    let first = imu.partition_point(|s| s.t < from - TOL);
+    let mut k = first;
+    while k < imu.len() && imu[k].t <= to + TOL {
+        let t = imu[k].t;
+        let window: Vec<&ImuSample> = imu[k..]
+            .iter()
+            .take_while(|s| s.t < t + REST_WINDOW_S - TOL && s.t <= to + TOL)
+            .collect();
+        let n = window.len() as f64;
+        let force = window.iter().map(|s| s.accel.norm()).sum::<f64>() / n;
+        let rate = window.iter().map(|s| s.gyro.norm()).sum::<f64>() / n;
+        let still = (force - gravity).abs() <= REST_FORCE_TOLERANCE && rate <= REST_RATE_LIMIT;
+        if !still {
+            return Err(ImuNotAtRest {
+                wait: to - from,
+                t,
+                index: k,
+                specific_force: force,
+                rate,
+                gravity,
+            });
+        }
+        k += window.len();
+    }
+    Ok(())
 }
 
 /// Runs `filter` through the IMU samples up to `t_ignition` — through the framework's

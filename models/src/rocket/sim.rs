@@ -46,7 +46,7 @@ use thiserror::Error;
 
 /// Integration and output settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
     /// Largest RK4 step (s); the step used is the output interval over the smallest integer
     /// that makes it no larger than this.
@@ -482,7 +482,10 @@ impl<'a> Simulation<'a> {
         let dt = t_out / n_sub as f64;
         let n_out = (self.cfg.duration * self.cfg.output_rate_hz + 1e-9).floor() as usize;
         let mut x = self.initial_state();
-        let mut samples = Vec::with_capacity(n_out + 1);
+        // The flight usually ends at impact long before `duration`: reserve no more than
+        // ten minutes of samples up front and let a longer flight grow the vector.
+        let reserve = (600.0 * self.cfg.output_rate_hz) as usize;
+        let mut samples = Vec::with_capacity((n_out + 1).min(reserve));
         samples.push(self.sample(0.0, &x)?);
         'outer: for k in 1..=n_out {
             let t0 = (k - 1) as f64 * t_out;

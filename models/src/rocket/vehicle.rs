@@ -18,7 +18,7 @@ pub const DEFAULT_GRAIN_RADIUS: f64 = 0.0345;
 pub enum VehicleError {
     /// TOML syntax error or a missing / mistyped / unknown field.
     #[error("vehicle TOML does not parse: {0}")]
-    Parse(Box<toml::de::Error>),
+    Parse(#[from] crate::toml_config::TomlError),
     /// A value that is physically or structurally wrong.
     #[error("vehicle field `{field}` is invalid: {reason}")]
     Invalid {
@@ -189,7 +189,7 @@ impl Vehicle {
 
     /// Parse and validate a vehicle file.
     pub fn from_toml_str(s: &str) -> Result<Vehicle, VehicleError> {
-        let v: Vehicle = toml::from_str(s).map_err(|e| VehicleError::Parse(Box::new(e)))?;
+        let v: Vehicle = crate::toml_config::parse(s)?;
         v.validate()?;
         Ok(v)
     }

@@ -1,0 +1,5 @@
+//! placeholder
+#[test]
+fn placeholder() {
+    assert!(std::path::Path::new(env!("CARGO_BIN_EXE_fusekit")).exists());
+}
