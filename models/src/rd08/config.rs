@@ -184,9 +184,9 @@ impl Scenario {
             ));
         }
         if let Some(p) = self.filter.gate_probability {
-            if !(p > 0.0 && p < 1.0) {
+            if !(p > 0.0 && p <= 1.0) {
                 return invalid(format!(
-                    "filter.gate_probability = {p} must be in (0, 1) (omit it for no gate)"
+                    "filter.gate_probability = {p} must be in (0, 1] (1 accepts every fix)"
                 ));
             }
         }
@@ -207,6 +207,16 @@ impl Scenario {
             .validate()
             .map_err(|e| ScenarioError::Invalid(format!("sensors: {e}")))?;
         self.pad.validate().map_err(ScenarioError::Invalid)
+    }
+
+    /// The engine's policy: [`Scenario::filter`], with a gate probability of 1 (the χ²
+    /// quantile of 1 is ∞: every fix accepted) read as no gate.
+    pub fn kalman_config(&self) -> KalmanConfig {
+        let mut config = self.filter;
+        if config.gate_probability == Some(1.0) {
+            config.gate_probability = None;
+        }
+        config
     }
 
     /// The GPS measurement model of the sensor configuration (R of eq. 28).
@@ -290,7 +300,7 @@ impl Scenario {
             .initial_ambient(x0_hat, self.p0_ambient())
             .noise(self.process_noise())
             .at(t0)
-            .config(self.filter)
+            .config(self.kalman_config())
             .sigma_points(self.sigma_points)
             .repair(self.cholesky_repair)
             .smoothing(self.smoother)

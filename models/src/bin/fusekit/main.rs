@@ -101,6 +101,24 @@ struct Common {
     /// Replace existing logs (truth.csv, imu.csv, gps.csv) in the output folder.
     #[arg(long)]
     force: bool,
+    /// Fuse every GPS fix: no χ² gate (writes `gate_probability = 1.0`). Without it, a
+    /// config that does not set `[filter] gate_probability` gates at 0.9999.
+    #[arg(long)]
+    no_gate: bool,
+}
+
+/// The χ² gate probability of the command line when the config sets none: a consistent
+/// filter rejects one fix in 10 000, while a fix hundreds of metres off is refused
+/// (the paper's own runs, [`Scenario::default`], fuse every fix).
+const DEFAULT_GATE: f64 = 0.9999;
+
+/// Whether the TOML `text` sets `[filter] gate_probability`.
+fn sets_gate(text: &str) -> bool {
+    text.parse::<toml::Table>().is_ok_and(|t| {
+        t.get("filter")
+            .and_then(|f| f.as_table())
+            .is_some_and(|f| f.contains_key("gate_probability"))
+    })
 }
 
 /// A gap, duration or size option: a positive number (`inf` allowed).
@@ -117,14 +135,21 @@ impl Common {
     /// The scenario: the config file (or the paper's), with the flags applied by `apply`,
     /// validated as a whole — so the `scenario.toml` written is one the tool accepts.
     fn scenario(&self, apply: impl FnOnce(&mut Scenario)) -> Result<Scenario> {
-        let mut scenario = match &self.config {
+        let (mut scenario, gate_set) = match &self.config {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
                     .map_err(|e| format!("{}: {e}", path.display()))?;
-                Scenario::from_toml_str(&text).map_err(|e| format!("{}: {e}", path.display()))?
+                let scenario = Scenario::from_toml_str(&text)
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+                (scenario, sets_gate(&text))
             }
-            None => Scenario::default(),
+            None => (Scenario::default(), false),
         };
+        if self.no_gate {
+            scenario.filter.gate_probability = Some(1.0);
+        } else if !gate_set {
+            scenario.filter.gate_probability = Some(DEFAULT_GATE);
+        }
         if let Some(seed) = self.seed {
             scenario.seed = seed;
         }
