@@ -214,3 +214,42 @@ fn dispatched_model_passes_are_the_same_bits() {
             .all(|(p, q)| p.to_bits() == q.to_bits()));
     }
 }
+
+/// An input the RK4 step cannot resolve (a rotation of radians per step, a specific force
+/// beyond any IMU) is refused by every engine before it touches the filter: the EKF, the
+/// error-state EKF and the UKF alike, the state, covariance and time left bit for bit.
+#[test]
+fn every_engine_refuses_an_input_outside_the_ins_domain() {
+    use fusekit::{EngineKind, Filter, FilterError};
+    use fusekit_models::ins::{MAX_ROTATION_PER_STEP, MAX_SPECIFIC_FORCE};
+    use fusekit_models::rd08::Scenario;
+    let x0 = state(-23.21f64.to_radians(), 600.0, [0.0; 3], (0.0, 1.48, 0.0), 0.0, 0.0);
+    let dt = 0.01;
+    let gyro = |w: f64| SVector::<f64, NU>::from_column_slice(&[w, 0.0, 0.0, 0.0, 0.0, -9.8]);
+    let accel = |f: f64| SVector::<f64, NU>::from_column_slice(&[0.0, 0.0, 0.0, f, 0.0, 0.0]);
+    for kind in EngineKind::ALL {
+        let scenario = Scenario {
+            engine: kind,
+            ..Scenario::default()
+        };
+        let mut filter = scenario.build_filter_at(x0, 0.0).unwrap();
+        // Just inside the domain: accepted.
+        filter.predict(&gyro(0.99 * MAX_ROTATION_PER_STEP / dt), dt).unwrap();
+        filter.predict(&accel(0.99 * MAX_SPECIFIC_FORCE), dt).unwrap();
+        for u in [
+            gyro(1.01 * MAX_ROTATION_PER_STEP / dt),
+            gyro(1e30),
+            accel(1.01 * MAX_SPECIFIC_FORCE),
+        ] {
+            let (x, p, t) = (filter.estimate(), filter.covariance(), filter.time());
+            let err = filter.predict(&u, dt).unwrap_err();
+            assert!(
+                matches!(err, FilterError::InputOutOfDomain { .. }),
+                "{kind}: {err}"
+            );
+            assert_eq!(filter.estimate(), x, "{kind}: state changed");
+            assert_eq!(filter.covariance(), p, "{kind}: covariance changed");
+            assert_eq!(filter.time(), t, "{kind}: time changed");
+        }
+    }
+}
