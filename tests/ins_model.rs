@@ -223,7 +223,14 @@ fn every_engine_refuses_an_input_outside_the_ins_domain() {
     use fusekit::{EngineKind, Filter, FilterError};
     use fusekit_models::ins::{MAX_ROTATION_PER_STEP, MAX_SPECIFIC_FORCE};
     use fusekit_models::rd08::Scenario;
-    let x0 = state(-23.21f64.to_radians(), 600.0, [0.0; 3], (0.0, 1.48, 0.0), 0.0, 0.0);
+    let x0 = state(
+        -23.21f64.to_radians(),
+        600.0,
+        [0.0; 3],
+        (0.0, 1.48, 0.0),
+        0.0,
+        0.0,
+    );
     let dt = 0.01;
     let gyro = |w: f64| SVector::<f64, NU>::from_column_slice(&[w, 0.0, 0.0, 0.0, 0.0, -9.8]);
     let accel = |f: f64| SVector::<f64, NU>::from_column_slice(&[0.0, 0.0, 0.0, f, 0.0, 0.0]);
@@ -234,8 +241,12 @@ fn every_engine_refuses_an_input_outside_the_ins_domain() {
         };
         let mut filter = scenario.build_filter_at(x0, 0.0).unwrap();
         // Just inside the domain: accepted.
-        filter.predict(&gyro(0.99 * MAX_ROTATION_PER_STEP / dt), dt).unwrap();
-        filter.predict(&accel(0.99 * MAX_SPECIFIC_FORCE), dt).unwrap();
+        filter
+            .predict(&gyro(0.99 * MAX_ROTATION_PER_STEP / dt), dt)
+            .unwrap();
+        filter
+            .predict(&accel(0.99 * MAX_SPECIFIC_FORCE), dt)
+            .unwrap();
         for u in [
             gyro(1.01 * MAX_ROTATION_PER_STEP / dt),
             gyro(1e30),

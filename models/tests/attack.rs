@@ -1642,8 +1642,14 @@ fn broken_pipe(name: &str, args: &[&str], outputs: &[&str]) {
     for file in outputs {
         let path = case.out().join(file);
         assert!(path.is_file(), "{file} not written\n{}", out.context());
+        // Complete: one estimate per IMU sample, one innovation per GPS fix.
+        let rows = if file.starts_with("estimates") {
+            601
+        } else {
+            61
+        };
         if file.ends_with(".csv") {
-            assert!(parse_output(&path).rows.len() > 100);
+            assert_eq!(parse_output(&path).rows.len(), rows, "{file}");
         }
     }
 }
@@ -1677,6 +1683,7 @@ fn broken_pipe_compare() {
             "table.md",
             "estimates_ekf_gps.csv",
             "estimates_ins_only.csv",
+            "innovations_ukf_gps.csv",
             "scenario.toml",
         ],
     );
