@@ -1429,8 +1429,147 @@ fn run_no_gps_removes_stale_innovations() {
 fn run_smooth_over_the_memory_limit() {
     let case = Case::new("run_smooth_over_the_memory_limit");
     let out = case.run(&with(&RUN, &["--smooth", "--smooth-memory-gib", "1e-6"]));
-    assert_error(&out, 1, &["--smooth-memory-gib"]);
+    // 662 steps (601 IMU samples + 61 fixes) of ≈ 12 kB each: ≈ 0.0 GiB, above 1e-6.
+    assert_error(
+        &out,
+        1,
+        &[
+            "smoothing 662 steps",
+            "kB a step",
+            "--smooth-memory-gib 0.000001",
+        ],
+    );
     assert_nothing_written(&case.out());
+}
+
+/// The `accepted` column of `innovations_<engine>.csv` in `dir`.
+fn accepted_fixes(dir: &Path) -> Vec<bool> {
+    let t = parse_output(&dir.join("innovations_ekf.csv"));
+    let k = t.header.iter().position(|h| h == "accepted").unwrap();
+    t.rows.iter().map(|r| r[k] == "1").collect()
+}
+
+/// One fix 500 m north of the track: the default gate (0.9999, written into
+/// `scenario.toml`) rejects it and only it; `--no-gate` and `gate_probability = 1` fuse it;
+/// a config's own probability is kept.
+#[test]
+fn the_gate_is_on_by_default_and_written() {
+    let case = Case::new("the_gate_is_on_by_default_and_written");
+    let mut t = Gps.table();
+    let bad = 30;
+    // 500 m of latitude: 500 / 6.37e6 rad, NIS ≈ (500 m / σ of a few m)² ≫ χ²₃(0.9999) = 21.1.
+    let lat: f64 = t.rows[bad][1].parse().unwrap();
+    t.rows[bad][1] = format!("{}", lat + (500.0 / 6.371e6f64).to_degrees());
+    case.write("gps.csv", t.text());
+    case.write("loose.toml", "[filter]\ngate_probability = 0.99\n");
+    case.write("off.toml", "[filter]\ngate_probability = 1.0\n");
+    let runs: [(&str, &[&str], &str, bool); 4] = [
+        ("default", &[], "0.9999", false),
+        ("no_gate", &["--no-gate"], "1.0", true),
+        ("one", &["--config", "off.toml"], "1.0", true),
+        ("loose", &["--config", "loose.toml"], "0.99", false),
+    ];
+    for (out, extra, written, fused) in runs {
+        let mut args = vec!["run", "--imu", "imu.csv", "--gps", "gps.csv", "--out", out];
+        args.extend(extra);
+        let run = case.run(&args);
+        assert_ok(&run);
+        let toml = fs::read_to_string(case.path(out).join("scenario.toml")).unwrap();
+        assert!(
+            toml.lines()
+                .any(|l| l == format!("gate_probability = {written}")),
+            "{out}: scenario.toml\n{toml}"
+        );
+        let accepted = accepted_fixes(&case.path(out));
+        assert_eq!(accepted.len(), 61, "{out}");
+        assert_eq!(accepted[bad], fused, "{out}: the 500 m fix");
+        if out != "loose" {
+            let others = accepted.iter().enumerate().filter(|&(k, &a)| k != bad && a);
+            assert_eq!(others.count(), 60, "{out}: every other fix fused");
+        }
+    }
+}
+
+/// A full scale of 60 m/s² clips the burn's peak of ≈ 119 m/s²: `simulate` says how many
+/// samples it clipped, and `run` and `compare` reading that log with the same config warn
+/// of the samples at the full scale — and go on.
+#[test]
+fn saturated_imu_is_reported_by_every_command() {
+    let case = Case::new("saturated_imu_is_reported_by_every_command");
+    case.write("fs.toml", "[sensors.full_scale]\naccel_m_s2 = 60.0\n");
+    let made = case.run(&[
+        "simulate",
+        "--config",
+        "fs.toml",
+        "--duration",
+        "6",
+        "--out",
+        "sim",
+    ]);
+    assert_ok(&made);
+    let clipped = saturated_count(&made.stderr, "IMU samples saturated");
+    // The samples whose ideal specific force exceeds 60 m/s², give or take the samples at
+    // the two crossings that the bias (≤ 0.22 m/s²) and the noise move across the threshold.
+    let truth = Table::parse(&fs::read_to_string(case.path("sim").join("truth.csv")).unwrap());
+    let f = truth.header.iter().position(|h| h == "fx").unwrap();
+    let above = truth
+        .rows
+        .iter()
+        .filter(|r| {
+            r[f..f + 3]
+                .iter()
+                .any(|v| v.parse::<f64>().unwrap().abs() > 60.0)
+        })
+        .count();
+    assert!(
+        above > 0 && clipped.abs_diff(above) <= 4,
+        "{clipped} clipped, {above} truth samples above\n{}",
+        made.context()
+    );
+    let imu = Table::parse(&fs::read_to_string(case.path("sim").join("imu.csv")).unwrap());
+    let at_scale = imu
+        .rows
+        .iter()
+        .filter(|r| {
+            r[4..7]
+                .iter()
+                .any(|v| v.parse::<f64>().unwrap().abs() == 60.0)
+        })
+        .count();
+    assert_eq!(at_scale, clipped, "rows of imu.csv at ±60 m/s²");
+    let logs = [
+        "--imu",
+        "sim/imu.csv",
+        "--gps",
+        "sim/gps.csv",
+        "--config",
+        "fs.toml",
+    ];
+    for (cmd, extra) in [
+        ("run", &["--out", "r"][..]),
+        (
+            "compare",
+            &["--truth", "sim/truth.csv", "--no-plots", "--out", "c"][..],
+        ),
+    ] {
+        let mut args = vec![cmd];
+        args.extend(logs);
+        args.extend(extra);
+        let out = case.run(&args);
+        assert_ok(&out);
+        let warned = saturated_count(&out.stderr, "IMU samples at the full scale (saturated)");
+        assert_eq!(warned, clipped, "{cmd}\n{}", out.context());
+    }
+}
+
+/// The count `N` of a warning "… N of M <what> …" in `stderr`.
+fn saturated_count(stderr: &str, what: &str) -> usize {
+    let line = stderr
+        .lines()
+        .find(|l| l.contains("warning") && l.contains(what))
+        .unwrap_or_else(|| panic!("no warning of {what} in\n{stderr}"));
+    let before = &line[..line.find(" of ").unwrap()];
+    before.rsplit(' ').next().unwrap().parse().unwrap()
 }
 
 #[test]

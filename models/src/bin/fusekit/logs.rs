@@ -11,6 +11,7 @@ use fusekit_models::rd08::flight::GPS_STREAM;
 use fusekit_models::rd08::{CaseError, Scenario};
 use fusekit_models::sensors::{GpsFix, ImuSample};
 
+use crate::console::warn;
 use crate::{positive, Result};
 
 /// Times within 1 ns are equal (logs written in decimal).
@@ -44,8 +45,6 @@ pub struct FlightLogs {
     pub imu: Log<ImuSample>,
     /// The GPS log, unless `--no-gps`.
     pub gps: Option<Log<GpsFix>>,
-    /// IMU samples at the full scale (saturated).
-    pub saturated: usize,
 }
 
 impl LogArgs {
@@ -58,7 +57,8 @@ impl LogArgs {
         v
     }
 
-    /// Reads and checks the logs against `scenario` (its IMU full scale).
+    /// Reads and checks the logs against `scenario` (its IMU full scale), warning of
+    /// samples at the full scale: a saturated IMU under-reports, which no filter can see.
     pub fn read(&self, scenario: &Scenario) -> Result<FlightLogs> {
         let imu = io::read_imu_log(
             &self.imu,
@@ -67,6 +67,13 @@ impl LogArgs {
             },
         )?;
         let saturated = io::check_full_scale(&imu, &scenario.sensors.full_scale)?;
+        if saturated > 0 {
+            warn(format_args!(
+                "fusekit: warning: {}: {saturated} of {} IMU samples at the full scale (saturated) of [sensors.full_scale]",
+                imu.path,
+                imu.samples.len()
+            ));
+        }
         let gps = match (&self.gps, self.no_gps) {
             (Some(path), false) => {
                 let gps = io::read_gps_log(
@@ -80,11 +87,7 @@ impl LogArgs {
             }
             _ => None,
         };
-        Ok(FlightLogs {
-            imu,
-            gps,
-            saturated,
-        })
+        Ok(FlightLogs { imu, gps })
     }
 }
 

@@ -140,13 +140,6 @@ pub fn run(args: &RunArgs, console: &mut Console) -> Result<Vec<PathBuf>> {
     let logs = args.logs.read(&scenario)?;
     let imu = &logs.imu.samples;
     let (t0, t1) = (imu[0].t, imu[imu.len() - 1].t);
-    if logs.saturated > 0 {
-        console.line(format_args!(
-            "warning: {} of {} IMU samples at the full scale (saturated) of [sensors.full_scale]",
-            logs.saturated,
-            imu.len()
-        ));
-    }
     if scenario.smoother {
         let fixes = logs.gps.as_ref().map_or(0, |g| g.samples.len());
         let bytes = (imu.len() + fixes) as f64 * smoothing_bytes_per_step(scenario.engine) as f64;

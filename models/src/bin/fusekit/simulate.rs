@@ -7,7 +7,7 @@ use fusekit_models::rd08::pad::pad_truth;
 use fusekit_models::rocket::Rocket;
 use fusekit_models::sensors::simulate_sensors;
 
-use crate::console::Console;
+use crate::console::{warn, Console};
 use crate::progress::Progress;
 use crate::{stage_scenario, Common, Result, SCENARIO_FILE};
 
@@ -28,7 +28,7 @@ fn log_names(with_truth: bool) -> Vec<String> {
 fn saturation_note(saturated: usize, total: usize) -> Option<String> {
     (saturated > 0).then(|| {
         format!(
-            "warning: {saturated} of {total} IMU samples saturated (clipped at the full scale of [sensors.full_scale])"
+            "fusekit: warning: {saturated} of {total} IMU samples saturated (clipped at the full scale of [sensors.full_scale])"
         )
     })
 }
@@ -61,7 +61,7 @@ pub fn simulate(
         case.log.gps.len()
     ));
     if let Some(note) = saturation_note(case.log.saturated, case.log.imu.len()) {
-        console.line(note);
+        warn(note);
     }
     let staging = out.stage()?;
     let (imu, gps) = (&case.log.imu, &case.log.gps);
@@ -93,7 +93,7 @@ pub fn sense(
         v3(&log.true_accel_bias)
     ));
     if let Some(note) = saturation_note(log.saturated, log.imu.len()) {
-        console.line(note);
+        warn(note);
     }
     let staging = out.stage()?;
     let mut files = io::write_logs(staging.dir(), None, &log.imu, &log.gps)?;
