@@ -1,6 +1,6 @@
 //! The engines over a seeded Monte Carlo campaign on RD-08 (20 runs of the 52 s flight,
 //! biases drawn per run), every engine with its smoother. Two starts, their ANEES recorded
-//! rather than hidden (`cargo test --test rd08_montecarlo -- --nocapture` prints them):
+//! rather than hidden (`cargo test --test integration rd08_montecarlo -- --nocapture` prints them):
 //! - the paper's cold start at ignition (navigation states from the truth, biases zero):
 //!   every engine is overconfident — time-averaged ANEES ≈ 140–155 here (220–231 over 100
 //!   runs) against 15, while each 3-state block alone is within 3–5.4 of its 3: the excess

@@ -1,7 +1,7 @@
 //! Robustness: malformed logs, GPS outliers and outages, a long run, fuzzing of the log
 //! parser and of the filter steps, and checkpoint / resume.
 //!
-//! The measured figures are printed (`cargo test --test robustness -- --nocapture`).
+//! The measured figures are printed (`cargo test --test integration robustness -- --nocapture`).
 
 use std::sync::OnceLock;
 use std::time::Instant;

@@ -136,6 +136,13 @@ impl ImuFullScale {
     }
 }
 
+/// The highest IMU rate a config may ask for: beyond the output rate of any strapdown IMU,
+/// and a bound on what a simulation allocates (10⁵ samples a second of flight).
+pub const MAX_IMU_RATE_HZ: f64 = 1e5;
+
+/// The highest GPS rate a config may ask for: beyond any receiver's fix rate.
+pub const MAX_GPS_RATE_HZ: f64 = 1e3;
+
 /// Sensor parameters. `Default` is the paper's Table 2.
 ///
 /// The seed is not part of the serialised form: a scenario's top-level seed drives the
@@ -310,11 +317,11 @@ impl SensorConfig {
     /// `bias_sigma_multiple`, a non-finite fixed bias, or an invalid full scale.
     pub fn validate(&self) -> Result<(), SensorError> {
         let bad = |field, reason| Err(SensorError::Config { field, reason });
-        if !(self.imu_rate_hz > 0.0 && self.imu_rate_hz.is_finite()) {
-            return bad("imu_rate_hz", "must be finite and > 0");
+        if !(self.imu_rate_hz > 0.0 && self.imu_rate_hz <= MAX_IMU_RATE_HZ) {
+            return bad("imu_rate_hz", "must be > 0 and <= 100000 (100 kHz)");
         }
-        if !(self.gps_rate_hz > 0.0 && self.gps_rate_hz.is_finite()) {
-            return bad("gps_rate_hz", "must be finite and > 0");
+        if !(self.gps_rate_hz > 0.0 && self.gps_rate_hz <= MAX_GPS_RATE_HZ) {
+            return bad("gps_rate_hz", "must be > 0 and <= 1000 (1 kHz)");
         }
         let ok = |v: &[f64; 3]| v.iter().all(|x| x.is_finite() && *x >= 0.0);
         if !ok(&self.accel_noise_std) || !ok(&self.gyro_noise_std) || !ok(&self.gps_noise_std) {

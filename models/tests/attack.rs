@@ -1082,6 +1082,16 @@ cases! {
     config_array_of_wrong_length: config_refused(Cmd::Run, "[initial_sigma]\nvelocity = [1.0, 2.0]\n",
         &["line 2", "length"]);
     config_zero_imu_rate: config_refused(Cmd::Sense, "[sensors]\nimu_rate_hz = 0.0\n", &["imu_rate_hz"]);
+    config_imu_rate_1e12: config_refused(Cmd::Simulate, "[sensors]\nimu_rate_hz = 1e12\n",
+        &["imu_rate_hz", "100 kHz"]);
+    config_gps_rate_1e12: config_refused(Cmd::Simulate, "[sensors]\ngps_rate_hz = 1e12\n",
+        &["gps_rate_hz", "1 kHz"]);
+    config_extra_key_beside_cubature: config_refused(Cmd::Run,
+        "[sigma_points]\nkind = \"cubature\"\nalpha = 0.5\n", &["unknown field `alpha`"]);
+    config_extra_key_beside_repair_error: config_refused(Cmd::Run,
+        "[cholesky_repair]\nkind = \"error\"\nmax_tries = 3\n", &["unknown field `max_tries`"]);
+    config_extra_key_beside_random_bias: config_refused(Cmd::Sense,
+        "[sensors.bias]\nkind = \"random\"\ngyro = [0.0, 0.0, 0.0]\n", &["unknown field `gyro`"]);
     config_zero_full_scale: config_refused(Cmd::Run, "[sensors.full_scale]\ngyro_rad_s = 0.0\n",
         &["full_scale.gyro_rad_s"]);
     config_non_finite_fixed_bias: config_refused(Cmd::Sense,

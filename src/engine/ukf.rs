@@ -27,8 +27,11 @@ use crate::scalar::lift;
 use crate::stats::chi2_quantile;
 
 /// How sigma points are placed.
+///
+/// In a config file: `{ kind = "merwe", alpha = .., beta = .., kappa = .. }`,
+/// `{ kind = "julier", kappa = .. }` or `{ kind = "cubature" }`; any other key is an error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", tag = "kind", from = "SigmaPointsFile")]
 pub enum SigmaPoints {
     /// Van der Merwe's scaled points: `λ = α²(D + κ) − D`, `2D + 1` points.
     Merwe {
@@ -47,6 +50,28 @@ pub enum SigmaPoints {
     /// The spherical cubature rule: `2D` equally weighted points at `±√D` (always
     /// positive weights).
     Cubature,
+}
+
+/// [`SigmaPoints`] as read from a file: serde ignores extra keys beside the tag of a unit
+/// variant even with `deny_unknown_fields`; as an (empty) struct variant it refuses them.
+#[derive(Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+enum SigmaPointsFile {
+    Merwe { alpha: f64, beta: f64, kappa: f64 },
+    Julier { kappa: f64 },
+    Cubature {},
+}
+
+impl From<SigmaPointsFile> for SigmaPoints {
+    fn from(file: SigmaPointsFile) -> Self {
+        match file {
+            SigmaPointsFile::Merwe { alpha, beta, kappa } => {
+                SigmaPoints::Merwe { alpha, beta, kappa }
+            }
+            SigmaPointsFile::Julier { kappa } => SigmaPoints::Julier { kappa },
+            SigmaPointsFile::Cubature {} => SigmaPoints::Cubature,
+        }
+    }
 }
 
 impl Default for SigmaPoints {
@@ -122,8 +147,11 @@ impl SigmaPoints {
 }
 
 /// What to do when a covariance fails its Cholesky factorisation.
+///
+/// In a config file: `{ kind = "error" }` or `{ kind = "jitter", max_tries = .. }`; any
+/// other key is an error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", tag = "kind", from = "CholeskyRepairFile")]
 pub enum CholeskyRepair {
     /// Report [`FilterError::NotPositiveDefinite`]; the filter is unchanged.
     Error,
@@ -133,6 +161,23 @@ pub enum CholeskyRepair {
         /// How many jitter levels to try before clamping eigenvalues.
         max_tries: u32,
     },
+}
+
+/// [`CholeskyRepair`] as read from a file (see [`SigmaPointsFile`]).
+#[derive(Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+enum CholeskyRepairFile {
+    Error {},
+    Jitter { max_tries: u32 },
+}
+
+impl From<CholeskyRepairFile> for CholeskyRepair {
+    fn from(file: CholeskyRepairFile) -> Self {
+        match file {
+            CholeskyRepairFile::Error {} => CholeskyRepair::Error,
+            CholeskyRepairFile::Jitter { max_tries } => CholeskyRepair::Jitter { max_tries },
+        }
+    }
 }
 
 impl Default for CholeskyRepair {

@@ -76,11 +76,12 @@ impl OutDir {
         Ok(())
     }
 
-    /// A new, empty staging folder.
+    /// A new, empty staging folder; the staging folders of killed commands are removed.
     pub fn stage(&self) -> Result<Staging<'_>> {
+        remove_orphaned_staging(&self.dir);
         let dir = self
             .dir
-            .join(format!(".fusekit-staging-{}", std::process::id()));
+            .join(format!("{STAGING_PREFIX}{}", std::process::id()));
         if dir.exists() {
             std::fs::remove_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         }
@@ -90,6 +91,30 @@ impl OutDir {
             dir,
             committed: false,
         })
+    }
+}
+
+/// The staging folder's name, followed by the process id of the command writing it.
+const STAGING_PREFIX: &str = ".fusekit-staging-";
+
+/// Removes the staging folders in `dir` whose process is gone (a command killed before
+/// its commit). Only where `/proc` tells which processes run (Linux); elsewhere they stay,
+/// hidden, and harm nothing.
+fn remove_orphaned_staging(dir: &Path) {
+    let (true, Ok(entries)) = (Path::new("/proc/self").exists(), std::fs::read_dir(dir)) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let pid = name
+            .to_str()
+            .and_then(|n| n.strip_prefix(STAGING_PREFIX))
+            .and_then(|p| p.parse::<u32>().ok());
+        if let Some(pid) = pid {
+            if !Path::new("/proc").join(pid.to_string()).exists() {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
     }
 }
 
@@ -149,5 +174,103 @@ impl Drop for Staging<'_> {
         if !self.committed {
             let _ = std::fs::remove_dir_all(&self.dir);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::fs;
+
+    fn folder(name: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("fusekit-outputs-{}-{name}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    /// A command that fails after writing some of its outputs (its innovations write
+    /// failed, say) leaves the output folder exactly as it was.
+    #[test]
+    fn a_failed_command_changes_no_output() {
+        let dir = folder("failed");
+        fs::write(dir.join("estimates_ekf.csv"), "old estimates").unwrap();
+        fs::write(dir.join("scenario.toml"), "old scenario").unwrap();
+        let out = OutDir::prepare(&dir, &[], false).unwrap();
+        let attempt = || -> Result<Vec<PathBuf>> {
+            let staging = out.stage()?;
+            fs::write(staging.path("estimates_ekf.csv"), "new estimates")?;
+            Err("innovations_ekf.csv: disk full".into())
+        };
+        assert!(attempt().is_err());
+        let mut names: Vec<_> = fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert_eq!(
+            names,
+            ["estimates_ekf.csv", "scenario.toml"],
+            "no staging left"
+        );
+        assert_eq!(
+            fs::read_to_string(dir.join("estimates_ekf.csv")).unwrap(),
+            "old estimates"
+        );
+        assert_eq!(
+            fs::read_to_string(dir.join("scenario.toml")).unwrap(),
+            "old scenario"
+        );
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A commit moves every staged file into place and removes the run's stale outputs.
+    #[test]
+    fn a_commit_replaces_the_outputs_and_clears_stale_ones() {
+        let dir = folder("commit");
+        fs::write(dir.join("estimates_ekf.csv"), "old").unwrap();
+        fs::write(dir.join("innovations_ekf.csv"), "old").unwrap();
+        fs::write(dir.join("notes.txt"), "the user's").unwrap();
+        let out = OutDir::prepare(&dir, &[], false).unwrap();
+        let staging = out.stage().unwrap();
+        let file = staging.path("estimates_ekf.csv");
+        fs::write(&file, "new").unwrap();
+        let stale = [
+            "estimates_ekf.csv".to_string(),
+            "innovations_ekf.csv".to_string(),
+        ];
+        let done = staging.commit(&[file], &stale).unwrap();
+        assert_eq!(done, [dir.join("estimates_ekf.csv")]);
+        assert_eq!(
+            fs::read_to_string(dir.join("estimates_ekf.csv")).unwrap(),
+            "new"
+        );
+        assert!(!dir.join("innovations_ekf.csv").exists());
+        assert_eq!(
+            fs::read_to_string(dir.join("notes.txt")).unwrap(),
+            "the user's"
+        );
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The staging folder of a killed command (its process gone) is removed by the next
+    /// command writing there; a live command's is left alone.
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn orphaned_staging_is_removed() {
+        let dir = folder("orphans");
+        // Process ids are below 2^22 on Linux (pid_max): u32::MAX - 1 runs nowhere.
+        let dead = dir.join(format!("{STAGING_PREFIX}{}", u32::MAX - 1));
+        fs::create_dir(&dead).unwrap();
+        fs::write(dead.join("estimates_ekf.csv"), "half").unwrap();
+        let live = dir.join(format!("{STAGING_PREFIX}1"));
+        fs::create_dir(&live).unwrap();
+        let out = OutDir::prepare(&dir, &[], false).unwrap();
+        let staging = out.stage().unwrap();
+        assert!(!dead.exists(), "the orphan stays");
+        assert!(live.exists(), "pid 1's staging removed");
+        drop(staging);
+        fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,0 +1,18 @@
+//! The integration tests, one module per file, built as one binary: fourteen binaries
+//! would each link the framework, the models and their dependencies again. `no_alloc` stays
+//! a binary of its own, since its counting global allocator must see only its own test.
+
+mod ahrs;
+mod autodiff;
+mod backend_kernels;
+mod backends;
+mod bad_input;
+mod ins_model;
+mod linear_kf;
+mod montecarlo;
+mod pad;
+mod rd08;
+mod rd08_montecarlo;
+mod robustness;
+mod run;
+mod two_codes_agree;
