@@ -1776,6 +1776,115 @@ cases! {
     filter_fails_mid_run_ukf: filter_fails_mid_run("ukf");
 }
 
+/// `compare` over the same bad row names the same place, and writes nothing: a comparison
+/// with an engine missing is no comparison.
+#[test]
+fn compare_filter_fails_mid_run() {
+    let case = Case::new("compare_filter_fails_mid_run");
+    case.write("config.toml", "[sensors.full_scale]\ngyro_rad_s = 1e31\n");
+    let mut t = Imu.table();
+    t.rows[Imu.row()][1] = "1e30".into();
+    case.write("imu.csv", t.text());
+    let out = case.run(&[
+        "compare",
+        "--no-plots",
+        "--config",
+        "config.toml",
+        "--imu",
+        "imu.csv",
+        "--gps",
+        "gps.csv",
+        "--truth",
+        "truth.csv",
+        "--out",
+        "out",
+    ]);
+    let bad_line = line(Imu.row()).to_string();
+    assert_error(&out, 1, &["t = ", "imu.csv:", &bad_line]);
+    assert_nothing_written(&case.out());
+}
+
+/// `compare` flies the truth's span: with a truth (and GPS) of the first 3 s, the IMU
+/// samples after it are counted as not used.
+#[test]
+fn compare_counts_the_imu_samples_it_did_not_use() {
+    let case = Case::new("compare_counts_the_imu_samples_it_did_not_use");
+    for (kind, rows) in [(Truth, 301), (Gps, 31)] {
+        let mut t = kind.table();
+        t.retain(|x| x <= 3.0 + 1e-9);
+        assert_eq!(t.rows.len(), rows);
+        case.write(kind.file(), t.text());
+    }
+    let out = case.run(&[
+        "compare",
+        "--no-plots",
+        "--imu",
+        "imu.csv",
+        "--gps",
+        "gps.csv",
+        "--truth",
+        "truth.csv",
+        "--out",
+        "out",
+    ]);
+    assert_ok(&out);
+    // 601 samples at 0, 0.01, …, 6 s: 300 after t = 3 s, 300 steps between the 301 used.
+    assert!(
+        out.stdout
+            .contains("300 IMU steps (300 IMU samples of the log outside"),
+        "{}",
+        out.context()
+    );
+    let estimates = parse_output(&case.out().join("estimates_ekf_gps.csv"));
+    assert_eq!(estimates.rows.len(), 301);
+}
+
+/// `run --initial` reads its truth with `--max-truth-gap`: a 2 s gap is refused by default
+/// and accepted when the option allows it.
+#[test]
+fn run_initial_truth_gap() {
+    let case = Case::new("run_initial_truth_gap");
+    let (t, at, _, _) = with_gap(Truth);
+    case.write("gappy.csv", t.text());
+    let refused = case.run(&with(&RUN, &["--initial", "gappy.csv"]));
+    let needle = format!("gappy.csv:{at}:1: gap of");
+    assert_error(&refused, 1, &[&needle, "exceeds the maximum"]);
+    assert_nothing_written(&case.out());
+    let raised = case.run(&with(
+        &RUN,
+        &["--initial", "gappy.csv", "--max-truth-gap", "3"],
+    ));
+    assert_ok(&raised);
+}
+
+/// An `--out` that is a file is refused before the logs are read: the error is the
+/// folder's, though the IMU log is malformed too.
+#[test]
+fn out_is_refused_before_the_logs_are_read() {
+    let case = Case::new("out_is_refused_before_the_logs_are_read");
+    case.write("out", "not a folder\n");
+    case.write("imu.csv", "garbage\n");
+    for args in [
+        RUN.to_vec(),
+        vec!["sense", "--truth", "imu.csv", "--out", "out"],
+        vec![
+            "compare",
+            "--imu",
+            "imu.csv",
+            "--gps",
+            "gps.csv",
+            "--truth",
+            "truth.csv",
+            "--out",
+            "out",
+        ],
+    ] {
+        let out = case.run(&args);
+        assert_error(&out, 1, &["--out out", "not a folder"]);
+        assert!(!out.stderr.contains("imu.csv"), "{}", out.context());
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // F. A closed stdout
 // ---------------------------------------------------------------------------------------
@@ -1944,21 +2053,22 @@ fn summary_gives_position_sigma_in_metres() {
 // Faults: runs killed at random moments
 // ---------------------------------------------------------------------------------------
 
-/// What a complete output holds: a CSV's row count, or a text.
-#[derive(Debug, PartialEq)]
-enum Complete {
-    Rows(usize),
-    Text(Vec<u8>),
+/// The files of a folder (hidden staging folders aside) and their bytes.
+fn contents(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    listing(dir)
+        .into_iter()
+        .filter(|n| !n.starts_with('.'))
+        .map(|name| {
+            let bytes = fs::read(dir.join(&name)).unwrap();
+            (name, bytes)
+        })
+        .collect()
 }
 
-fn complete(path: &Path) -> Complete {
-    if path.extension().is_some_and(|e| e == "csv") {
-        Complete::Rows(parse_output(path).rows.len())
-    } else {
-        Complete::Text(fs::read(path).unwrap())
-    }
-}
-
+/// Runs are killed at random moments of their work, in empty folders and in folders that
+/// hold a different complete run's outputs (another initial σ: other numbers, the same
+/// names): every file under a final name is then, byte for byte, the old run's or the
+/// new run's complete file — never a truncated or half-written one.
 #[test]
 fn killed_runs_never_leave_a_truncated_file() {
     let case = Case::new("killed_runs_never_leave_a_truncated_file");
@@ -1982,16 +2092,27 @@ fn killed_runs_never_leave_a_truncated_file() {
     let full_time = started.elapsed();
     assert_ok(&full);
     assert_clean(&case.path("full"));
-    let reference: BTreeMap<String, Complete> = listing(&case.path("full"))
-        .into_iter()
-        .map(|name| {
-            let c = complete(&case.path("full").join(&name));
-            (name, c)
-        })
-        .collect();
+    let new = contents(&case.path("full"));
     assert!(
-        reference.contains_key("estimates_ukf_smoothed.csv"),
-        "{reference:?}"
+        new.contains_key("estimates_ukf_smoothed.csv"),
+        "{:?}",
+        new.keys()
+    );
+    case.write(
+        "other.toml",
+        "[initial_sigma]\nvelocity = [1.0, 1.0, 1.0]\n",
+    );
+    let mut other = args("old").to_vec();
+    other.extend(["--config", "other.toml"]);
+    assert_ok(&case.run(&other));
+    let old = contents(&case.path("old"));
+    assert_eq!(
+        old.keys().collect::<Vec<_>>(),
+        new.keys().collect::<Vec<_>>()
+    );
+    assert!(
+        old.iter().all(|(name, bytes)| new[name] != *bytes),
+        "the old run must differ in every file"
     );
 
     const FOLDERS: [&str; 8] = ["k0", "k1", "k2", "k3", "k4", "k5", "k6", "k7"];
@@ -2000,10 +2121,11 @@ fn killed_runs_never_leave_a_truncated_file() {
     for (i, &folder) in FOLDERS.iter().enumerate() {
         let dir = case.path(folder);
         fs::create_dir_all(&dir).unwrap();
-        // Every other run replaces a complete earlier run's outputs.
-        if i % 2 == 1 {
-            for name in reference.keys() {
-                fs::copy(case.path("full").join(name), dir.join(name)).unwrap();
+        // Every other run replaces the different run's complete outputs.
+        let prefilled = i % 2 == 1;
+        if prefilled {
+            for (name, bytes) in &old {
+                fs::write(dir.join(name), bytes).unwrap();
             }
         }
         let delay = full_time.mul_f64(0.05 + lcg.unit());
@@ -2014,14 +2136,12 @@ fn killed_runs_never_leave_a_truncated_file() {
         if !status.success() {
             interrupted += 1;
         }
-        for name in listing(&dir).into_iter().filter(|n| !n.starts_with('.')) {
-            let want = reference
-                .get(&name)
-                .unwrap_or_else(|| panic!("{folder}/{name}: not an output of the run"));
-            let got = complete(&dir.join(&name));
-            assert_eq!(
-                &got, want,
-                "{folder}/{name} after a kill at {delay:?} ({status:?}) differs from a complete run's"
+        for (name, got) in contents(&dir) {
+            let is_new = new.get(&name) == Some(&got);
+            let is_old = prefilled && old.get(&name) == Some(&got);
+            assert!(
+                is_new || is_old,
+                "{folder}/{name} after a kill at {delay:?} ({status:?}) is neither run's complete file"
             );
         }
     }
