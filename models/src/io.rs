@@ -1157,29 +1157,12 @@ mod tests {
     use super::*;
     use crate::rocket::{Rocket, SimConfig};
     use crate::sensors::{simulate_sensors, SensorConfig};
+    use crate::test_files::{empty_dir, listing};
 
     fn temp(name: &str) -> std::path::PathBuf {
         let dir = std::env::temp_dir().join(format!("fusekit-io-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir.join(name)
-    }
-
-    /// An empty directory of its own for a test that lists it.
-    fn empty_dir(name: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("fusekit-io-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
-
-    /// The names in `dir`, sorted.
-    fn listing(dir: &Path) -> Vec<String> {
-        let mut names: Vec<String> = std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        names.sort();
-        names
     }
 
     fn bits(v: &Vector3<f64>) -> [u64; 3] {

@@ -15,3 +15,6 @@ pub mod report;
 pub mod rocket;
 pub mod sensors;
 pub mod toml_config;
+
+#[cfg(test)]
+mod test_files;

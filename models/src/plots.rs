@@ -211,6 +211,7 @@ fn render(file: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Result<(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_files::{empty_dir, listing};
 
     fn sine_panels() -> [Panel; 2] {
         let sine: Vec<_> = (0..100)
@@ -228,20 +229,9 @@ mod tests {
         ]
     }
 
-    /// The names in `dir`, sorted.
-    fn listing(dir: &Path) -> Vec<String> {
-        let mut names: Vec<String> = std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        names.sort();
-        names
-    }
-
     #[test]
     fn writes_a_png_with_two_panels_and_no_temporary() {
-        let dir = std::env::temp_dir().join(format!("fusekit-plot-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = empty_dir("plot");
         let path = dir.join("t.png");
         // An old file at the destination is replaced.
         std::fs::write(&path, b"old").unwrap();
@@ -254,8 +244,7 @@ mod tests {
 
     #[test]
     fn a_failed_plot_leaves_the_destination_and_no_temporary() {
-        let dir = std::env::temp_dir().join(format!("fusekit-plot-fail-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = empty_dir("plot-fail");
         // The image renders, but cannot replace a directory: the rename fails.
         let path = dir.join("busy.png");
         std::fs::create_dir_all(&path).unwrap();
