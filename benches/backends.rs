@@ -258,9 +258,8 @@ fn ins_predict_pieces(c: &mut Criterion, ins: &Ins16) {
 /// The flight loop without the runner: for each IMU interval `(a, b)` the fixes stamped
 /// in it are fused (the filter propagated to each stamp with the interval's input), then
 /// the filter is propagated to `b`; only the innovations and the final estimate are kept.
-/// The loop the flights were run with before the runner, plus the fix at the filter's
-/// start time, which the runner fuses before the first step and that loop dropped: both
-/// make the same 516 updates and the same predicts.
+/// A fix at the filter's start time is fused before the first step, as the runner does,
+/// so both make the same updates and the same predicts.
 fn hand_loop<F: Filter<NX, NE, NU>>(
     filter: &mut F,
     imu: &[ImuSample],

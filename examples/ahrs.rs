@@ -4,8 +4,8 @@
 //! and gyro-bias filter driven by a 200 Hz gyro, aided by a 200 Hz accelerometer and a
 //! 20 Hz magnetometer on its own clock. The user code — the process model, the two
 //! measurement models, the sensors' noise, `P₀` and the filter's builder: the first section
-//! of `models/src/ahrs.rs`, before the evaluation and the truth simulation — is 104 lines
-//! of code (166 with their doc comments and blank lines; the file's imports not counted).
+//! of `models/src/ahrs.rs`, before the evaluation and the truth simulation — is about a
+//! hundred lines of code.
 //!
 //! One case first: the EKF, the error-state EKF and the UKF, built by one
 //! `FilterBuilder` from one tangent `P₀` (5° attitude, 0.57°/s bias; the start drawn from

@@ -5,12 +5,9 @@
 //! gradient: the model's Jacobian in one pass.
 //!
 //! Why our own type rather than `num_dual::DualSVec64`: the lanes are a plain `[f64; N]`
-//! (no `Option`, no heap), which the compiler vectorises. Measured with
-//! `cargo bench --bench autodiff` on a 16-state model with N = 16 lanes (medians, 2-core
-//! Xeon, two runs of 2026-12-16 on a noisy machine): f64 29–33 ns, `Dual<16>` 466–515 ns,
-//! `num_dual::DualSVec64<16>` 2.29–4.40 µs — ours is 4.9–8.5× faster (2.1× on
-//! 2026-12-13, before the engines' passes were tuned). `num_dual` stays implemented behind
-//! [`Scalar`] and cross-checks this type in the tests.
+//! (no `Option`, no heap), which the compiler vectorises, so a Jacobian costs several times
+//! less (`cargo bench --bench autodiff`; figures in BENCHMARKS.md). `num_dual` stays
+//! implemented behind [`Scalar`] and cross-checks this type in the tests.
 
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
@@ -21,8 +18,7 @@ use crate::scalar::Scalar;
 /// A dual number `re + Σ eps[i] εᵢ` with `εᵢ εⱼ = 0`.
 ///
 /// Laid out lanes first and aligned to 32 bytes, so that every lane vector of a
-/// `Dual<16>` is an aligned AVX load (value-first at 8-byte alignment, most straddled two
-/// cache lines): 9 % fewer instructions and 13 % less time per EKF predict on the INS.
+/// `Dual<16>` is an aligned AVX load rather than one straddling two cache lines.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(32))]
 pub struct Dual<const N: usize> {

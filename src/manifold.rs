@@ -247,8 +247,8 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
 
     /// Block by block: the Euclidean rows and columns of `P` are copied, the quaternion's
     /// are mapped by the 3×4 block `Jq` of [`StateSpace::tangent_of_ambient`]
-    /// (`Jq P_qe`, `Jq P_qq Jqᵀ`). Half the instructions of the general sandwich with its
-    /// Jacobian (measured on the INS: 3 008 against 5 930).
+    /// (`Jq P_qe`, `Jq P_qq Jqᵀ`), which skips the identity rows of the general sandwich
+    /// with its Jacobian.
     #[inline(always)]
     fn tangent_covariance(
         &self,
@@ -303,7 +303,7 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
         let point = |i: usize| quaternion(&points[i]);
         // The iteration starts from the chordal mean (the weighted sum of the points'
         // quaternions, signs aligned with the start's, normalised): nearer the Karcher
-        // mean than `start` (RD-08: a pass fewer in a third of the UKF's means).
+        // mean than `start`, so the iteration often needs a pass fewer.
         // When the weighted sum nearly cancels (negative weights, wide spreads) it points
         // nowhere in particular: then the start is kept.
         let q0 = quaternion(start);
@@ -666,8 +666,8 @@ pub fn quat_mul_pure<S: Scalar>(q: &Vector4<S>, w: &Vector3<S>) -> Vector4<S> {
 
 /// `m v` for a 3×3 matrix (a rotation, in model code), written out: nalgebra's general
 /// product runs a `gemv` that multiplies by `α = 1` and `β` in the scalar's own
-/// arithmetic, which with dual numbers costs a pass over every derivative lane each
-/// (measured: 29 % of the instructions of the INS model in its Jacobians).
+/// arithmetic, which with dual numbers costs a pass over every derivative lane each: a
+/// large share of a model's Jacobian when it rotates vectors often.
 #[inline(always)]
 pub fn rotate<S: Scalar>(m: &Matrix3<S>, v: &Vector3<S>) -> Vector3<S> {
     Vector3::new(
@@ -889,7 +889,7 @@ mod tests {
     fn karcher_mean_converges_and_stops_at_the_round_off_floor() {
         // Sigma-like points around a state whose Euclidean coordinates are far from zero
         // (a height of 12 km: ≈ 2e-12 of round-off per `⊟`, above the 1e-13 tolerance,
-        // which once kept the iteration going for all 50 rounds).
+        // so that the absolute test alone would run all 50 rounds).
         let sp = Counting(std::cell::Cell::new(0));
         let q = quat_exp(&Vector3::new(0.4, 0.1, -0.7));
         let x = SVector::<f64, 6>::from_column_slice(&[12_345.678, q[0], q[1], q[2], q[3], 5e4]);

@@ -32,9 +32,8 @@ use crate::scalar::Scalar;
 /// Speed: the engines run the model's `Dual<N>` Jacobian pass and its f64 RK4 steps
 /// inside a SIMD-dispatched region (AVX2 where the CPU has it, the same bits either way).
 /// A `derivative` (and the helpers it calls) that the compiler inlines there runs its dual
-/// lanes four wide: mark it `#[inline(always)]` when it is the hot path. Measured on the
-/// RD-08 INS: 24 861 → 20 490 instructions per EKF predict, and the UKF's 31 sigma-point
-/// RK4 steps 43 000 → 33 000.
+/// lanes four wide: mark it `#[inline(always)]` when it is the hot path, since a call
+/// the compiler keeps out of line runs at the baseline width.
 pub trait ProcessModel<const N: usize, const U: usize> {
     /// The time derivative of the state.
     fn derivative<S: Scalar>(&self, x: &SVector<S, N>, u: &SVector<S, U>, t: f64) -> SVector<S, N>;

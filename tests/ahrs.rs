@@ -283,12 +283,13 @@ fn worst_attitude_error(case: &Case, estimates: &[run::Estimate<N, D>]) -> f64 {
 
 /// The additive EKF from the singular `E P₀ Eᵀ`: the same uncertainty as the tangent `P₀`,
 /// but none along the quaternion's norm, which no process noise or measurement ever
-/// reaches. The filter would run; its RTS smoother inverted the predicted covariance along
-/// that direction and returned garbage without a word (a 150° attitude error at t = 0;
-/// 1.4° after an update at the start, which passes any test of the predicted covariance
-/// alone). Such a `P₀` is now refused when the filter is built, and the builder's EKF
-/// (the tangent `P₀` written with a variance along the norm) smooths close to the truth,
-/// with the first accelerometer sample one gyro interval after the start and at it.
+/// reaches. The filter would run, but its RTS smoother would invert the predicted
+/// covariance along that direction and return garbage without a word (a large attitude
+/// error at t = 0, or a small one after an update at the start, which passes any test of
+/// the predicted covariance alone). Such a `P₀` is refused when the filter is built, and
+/// the builder's EKF (the tangent `P₀` written with a variance along the norm) smooths
+/// close to the truth, with the first accelerometer sample one gyro interval after the
+/// start and at it.
 #[test]
 fn a_singular_ambient_p0_is_refused_and_the_builders_ekf_smooths() {
     for late_start in [true, false] {

@@ -8,15 +8,14 @@
 //! is compared on its own scale, not on a floor of nothing); each covariance entry against
 //! the scale `√(PᵢᵢPⱼⱼ)` of its row and column. The Kalman engines are also held to 1e-9
 //! of each component's size at the instant (floored at 1e-6; measured ≈ 6e-11). The UKF
-//! is not: on that reading it sits at its round-off floor, ≈ 1e-9 (4e-10–8e-10 measured;
-//! 1.8e-6 with a fused Cholesky factor in the fixed backend: its sample covariances' sums
-//! of products and its sigma points' quantised geodetic coordinates carry a changed last
-//! bit into components passing near zero), against ≈ 3e-13 on the flight's scale.
+//! is not: on that reading it sits at its round-off floor, ≈ 1e-9 (its sample
+//! covariances' sums of products and its sigma points' quantised geodetic coordinates
+//! carry a changed last bit into components passing near zero), against ≈ 3e-13 on the
+//! flight's scale.
 //!
-//! The UKF meets 1e-9 since its update reads `H` as central differences along the factor
-//! (structural zeros stay exact) and its sigma-point mean settles to 1e-12 of the spread:
-//! before, the backends differed by 1e-9 of the flight's scale and 2.2e-6 at the instant
-//! (BENCHMARKS.md).
+//! The UKF meets 1e-9 because its update reads `H` as central differences along the
+//! factor (structural zeros stay exact) and its sigma-point mean settles to 1e-12 of the
+//! spread.
 
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
 use fusekit::engine::{CovarianceUpdate, KalmanConfig, Ukf, UkfConfig};
@@ -218,9 +217,9 @@ fn backend_scratch_is_not_serialised() {
 }
 
 /// Why the UKF updates in Joseph form: on the fixed backend alone, `P₀` scaled by
-/// `1 + 4ε` changes the state after 0.8 s of flight by more than 1e-7 relative with the
-/// standard form `P − K S Kᵀ` (measured 5.5e-6), and by less than the 1e-9 the backends
-/// are held to with the Joseph form (measured 3.4e-13).
+/// `1 + 4ε` changes the state after 0.8 s of flight by more than ten times the 1e-9 the
+/// backends are held to with the standard form `P − K S Kᵀ`, and by less than 1e-9 with
+/// the Joseph form.
 #[test]
 fn ukf_joseph_form_does_not_amplify_round_off() {
     let scenario = scenario();

@@ -2,8 +2,7 @@
 //! predict + update loops of the EKF, the error-state EKF and the UKF on the 16-state INS
 //! with GPS, on the fixed-size backend from the first step and on faer once its pooled
 //! workspaces have seen every shape (one predict and update). Not on nalgebra's dynamic
-//! backend: its `gemm` (matrixmultiply) allocates packing buffers inside every product
-//! (≈ 2 allocations an IMU step, measured).
+//! backend: its `gemm` (matrixmultiply) allocates packing buffers inside every product.
 //!
 //! One test in this file, and only the test's own thread is counted (a thread-local flag),
 //! so the harness's threads cannot disturb the count.

@@ -9,10 +9,10 @@
 //! - a 30 s pad alignment (zero velocity and rate, a survey with drawn errors): ANEES
 //!   ≈ 31–54, the excess in the velocity and accelerometer-bias blocks — the IMU sampled
 //!   instantaneously and held over each step, whose error during the thrust transients Q
-//!   does not model (see the README).
+//!   does not model (see docs/rd08.md).
 //!
 //! What the tests assert (each can fail): no run fails; smoothing never increases an RMS
-//! (it does over 100 cold-start runs for the additive EKF's RTS: the README says why);
+//! (it does over 100 cold-start runs for the additive EKF's RTS: docs/rd08.md says why);
 //! the pad lowers every engine's ANEES and at least halves its velocity and attitude
 //! errors; the cold start's blocks are near consistent while the whole state is not and
 //! most of its steps are outside their bounds; the ANIS stays within 10 % of 3.

@@ -445,8 +445,8 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
 
 // ---------------------------------------------------------------- fuzzing
 
-/// A fixed seed: the campaign is the same on every machine, and a failure reproduces.
-/// (A failure found once becomes an explicit test below, as the overflowing step did.)
+/// A fixed seed: the campaign is the same on every machine, and a failure reproduces
+/// (and can be kept as an explicit test below, as the overflowing step is).
 fn seeded(cases: u32) -> ProptestConfig {
     ProptestConfig {
         cases,
@@ -633,9 +633,9 @@ proptest! {
     }
 }
 
-/// Found by the fuzzing above: an accelerometer sample of -6e45 m/s² over 6 ms keeps the
+/// From the fuzzing above: an accelerometer sample of -6e45 m/s² over 6 ms keeps the
 /// covariance's norm finite but sends the state to 1e211 (a quaternion block of 1e167 that
-/// cannot be normalised), and the tangent covariance came out NaN. Such a step is now
+/// cannot be normalised), which would make the tangent covariance NaN. Such a step is
 /// rejected and leaves the filter unchanged, on every engine.
 #[test]
 fn a_step_that_overflows_the_state_is_rejected() {

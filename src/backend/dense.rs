@@ -10,8 +10,8 @@ use super::{check_outer_lengths, symmetrize, symmetrize_in_place, Backend, Pool}
 ///
 /// The workspaces are a pool of buffers keyed by shape: each kernel takes what it needs
 /// and returns it, so the workspaces themselves are allocated once. `gemm` itself
-/// (matrixmultiply) still allocates its packing buffers inside every product: ≈ 2
-/// allocations per IMU step on the INS. A clone copies the pool.
+/// (matrixmultiply) still allocates its packing buffers inside every product, so a step
+/// on this backend is not allocation-free. A clone copies the pool.
 #[derive(Debug, Clone, Default)]
 pub struct NalgebraDynamic {
     pool: Pool<DMatrix<f64>>,

@@ -48,8 +48,8 @@ impl Clone for Faer {
 /// faer's AVX-512 matrix-multiply microkernels (used from about 32×32 up) return with the
 /// upper register halves dirty. Every legacy-SSE instruction after that — which is all of
 /// the baseline-x86-64 code around them: the model, the dual numbers, libm's `sin` — then
-/// pays a transition penalty: measured, an EKF predict at n = 32 went from 15 µs to 55 µs,
-/// and the slowdown outlived the faer call. `vzeroupper` restores the clean state.
+/// pays a transition penalty that can make a whole step several times slower, and it
+/// lasts well past the faer call. `vzeroupper` restores the clean state.
 #[inline]
 fn clean_upper_state() {
     #[cfg(target_arch = "x86_64")]

@@ -233,8 +233,7 @@ impl<M> std::fmt::Debug for Pool<M> {
 ///
 /// `entries` is the size of the work's largest matrix: below 64 (8×8) the dispatch (a
 /// call into a function compiled apart, the result moved back) costs more than wider
-/// vectors save, and `f` runs inline (measured on a 4-state model: +8 % instructions per
-/// Monte Carlo run when every kernel was dispatched).
+/// vectors save, and `f` runs inline.
 #[inline(always)]
 pub(crate) fn vectorized<R>(entries: usize, f: impl FnOnce() -> R) -> R {
     static ARCH: std::sync::LazyLock<pulp::Arch> = std::sync::LazyLock::new(pulp::Arch::new);

@@ -10,7 +10,7 @@ use super::{check_outer_lengths, symmetrize, symmetrize_in_place, vectorized, Ba
 ///
 /// Its sandwiches (`ΦPΦᵀ`, the Joseph form, `JPJᵀ`) skip the exact zeros of the outer
 /// factor ([`sparse_sandwich`]): navigation filters' transition matrices are mostly zero
-/// (the INS's Φ has ≈ 95 non-zeros of 256 in flight), so the product costs what its
+/// (an INS's Φ couples each state to a few others), so the product costs what its
 /// non-zeros cost. Its Cholesky ([`cholesky_lower`]) and sigma-point sums are its own
 /// column loops; all of these run SIMD-dispatched (AVX2 where the CPU has it, the same
 /// bits on every CPU).
@@ -127,8 +127,8 @@ impl Backend for NalgebraFixed {
 }
 
 /// `Σ wᵢ aᵢ bᵢᵀ` column by column, accumulated in registers over the points by fused
-/// multiply-adds: one pass over the `K×L` entries in all (nalgebra's `ger` per point made
-/// one per point, and `out += a bᵀ · w` two temporaries and three passes).
+/// multiply-adds: one pass over the `K×L` entries in all, where nalgebra's `ger` makes one
+/// per point (and `out += a bᵀ · w` two temporaries and three passes).
 #[inline(always)]
 fn outer_sum<const K: usize, const L: usize>(
     a: &[SVector<f64, K>],
@@ -224,11 +224,10 @@ fn sandwich_passes<const R: usize, const C: usize>(
 /// Left-looking, column by column: column `j` is `P[:,j] − Σₖ<ⱼ L[j,k] L[:,k]` over whole
 /// columns accumulated in registers (SIMD-dispatched; the rows above `j` are computed and
 /// dropped, which costs less than loops of varying length at these sizes), then scaled
-/// by its pivot's square root. nalgebra's generic Cholesky took ≈ 8 000 instructions for
-/// the UKF's 15×15 factor. The updates are not fused: so the factor is the same bits as
-/// nalgebra's (fused multiply-adds would save 10 % of it, but the UKF carries a changed
-/// last bit of its factor into its estimates: measured 8.4e-10 of the flight's scale
-/// against the other backends, instead of 2.8e-13).
+/// by its pivot's square root; cheaper than nalgebra's generic Cholesky at filter sizes.
+/// The updates are not fused, so the factor is the same bits as nalgebra's: the UKF
+/// carries the last bit of its factor into its estimates, and fused multiply-adds would
+/// set this backend's estimates apart from the other backends'.
 pub fn cholesky_lower<const K: usize>(p: &SMatrix<f64, K, K>) -> Option<SMatrix<f64, K, K>> {
     vectorized(
         K * K,

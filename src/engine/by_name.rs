@@ -88,7 +88,7 @@ impl std::str::FromStr for EngineKind {
 /// Any engine on one model, chosen at run time: the enum of the three, forwarding
 /// [`Filter`] and [`Smoother`] to the one it holds. Build it with [`FilterBuilder`].
 ///
-/// A `match` per call costs nothing measurable beside a step (a few ns against µs); every
+/// A `match` per call is negligible beside the matrix work of a step; every
 /// variant holds its matrices inline, so no call chases a pointer.
 // Every variant holds a few kB of fixed-size matrices; boxing would only add a pointer
 // chase to each step.

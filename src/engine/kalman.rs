@@ -89,16 +89,15 @@ where
     }
 
     /// An EKF starting at `x0` with an *ambient* covariance `p0` (`N×N`) given as is: a
-    /// reference that states its `P₀` per ambient component (the RD-08 paper's Table 3
-    /// gives σ per quaternion component).
+    /// reference that states its `P₀` per ambient component (σ per quaternion component,
+    /// say).
     ///
     /// A `P₀` with (almost) no variance along a direction the tangent space lacks (a
     /// quaternion's norm; `E P Eᵀ` written from a tangent `P`) is refused with
     /// [`FilterError::IllConditioned`]: no process noise or measurement ever reaches that
     /// direction, so the filter would run, but its RTS smoother would invert a predicted
-    /// covariance along it and turn round-off into the correction (a 150° attitude error
-    /// at t = 0, or after an update at the start a 1.4° one that passes any test of `P_p`
-    /// alone). [`Kalman::ekf`] writes a tangent `P₀` with a variance there.
+    /// covariance along it and turn round-off into a large correction.
+    /// [`Kalman::ekf`] writes a tangent `P₀` with a variance there.
     pub fn ekf_ambient(
         propagator: P,
         space: Sp,

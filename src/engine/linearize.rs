@@ -11,7 +11,7 @@ use crate::model::{Propagator, Transition};
 use crate::scalar::lift;
 
 /// Φ (`K×K`) and `G = ∂x⁺/∂u` (`K×U`) of one step, in chart `C` around `x`, written into
-/// `phi` and `g` (kilobyte matrices: returned by value they were copied at every level).
+/// `phi` and `g` (kilobyte matrices: returned by value they would be copied at every level).
 ///
 /// Φ is the Jacobian of `δ ↦ map(x ⊞ δ) ⊟ map(x)` at `δ = 0`, where `map` is the
 /// propagator's linearisation map; for the series transitions `map` is the Euler step, so

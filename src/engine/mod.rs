@@ -1,7 +1,7 @@
 //! Estimation engines behind one interface, [`Filter`].
 //!
-//! - [`Ekf`]: the extended Kalman filter on the raw ambient state (the paper's additive
-//!   16-state EKF), covariance `N×N`.
+//! - [`Ekf`]: the extended Kalman filter on the raw ambient state (the reference paper's
+//!   additive EKF), covariance `N×N`.
 //! - [`Eskf`]: the error-state (multiplicative) EKF: nominal state propagated by the model,
 //!   covariance `D×D` in the tangent space, corrections injected with `⊞`, covariance reset.
 //! - [`Ukf`]: the unscented filter on the manifold (sigma points mapped with `⊞`).

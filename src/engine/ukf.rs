@@ -472,12 +472,9 @@ where
     /// and starts from its first point; the quaternion block starts its rotation from the
     /// chordal mean), and fills `self.deviations` with `χᵢ ⊟ μ`. The mean is settled to
     /// 1e-12 of the points' spread in each tangent coordinate: where the iteration stops
-    /// is a discrete choice, and a stop one pass earlier or later must not show in the
-    /// estimates (at 1e-8 it did: two backends' round-off chose differently at 0.7 s of
-    /// the RD-08 flight and the state moved by 1e-8 relative; 1e-12 costs ≈ one pass more
-    /// per predict, 7 % of the UKF's instructions). Below ≈ 3e-4 rad of attitude spread
-    /// that test cannot fire before the round-off floor's (a step of ≈ 2e-16 rad), and the
-    /// iteration ends as a full Karcher mean does.
+    /// is a discrete choice, and the tolerance is tight enough that a stop one pass
+    /// earlier or later (as round-off on another backend may choose) does not show in the
+    /// estimates.
     fn mean_of_points(&mut self) -> SVector<f64, N> {
         const RELATIVE: f64 = 1e-12;
         let w = self
@@ -709,26 +706,15 @@ where
 
 /// The statistically linearised measurement matrix `H = P_xzᵀ P̄⁻¹` of a sigma-point set
 /// drawn at `x ⊞ (±√c Lᵢ)` (`LLᵀ = P̄`, the pairs from index `first`), from the
-/// measurement deviations `zdev`: with the pairs' weights `1/(2c)` (every set's; the
-/// centre's offset is zero and drops out) it is exactly `H = Δ L⁻¹ / (2√c)`,
-/// `Δᵢ = Δz₊ᵢ − Δz₋ᵢ` — central differences along the factor's columns. `None` when `L`
-/// is singular.
+/// measurement deviations `zdev`: with the pairs' weights `1/(2c)` it is exactly
+/// `H = Δ L⁻¹ / (2√c)`, `Δᵢ = Δz₊ᵢ − Δz₋ᵢ` — central differences along the factor's
+/// columns. `None` when `L` is singular.
 ///
-/// One triangular solve, and structural zeros stay zero: column `i` of `L` moves only the
-/// states from `i` on, so where the measurement does not depend on the states from some
-/// index on (GPS on attitude and biases, which follow the position), `Δᵢ = 0` exactly for
-/// those columns and so is `H`. (`P_xzᵀ P̄⁻¹` by two solves spread the round-off of `P_xz`
-/// into every column: on the INS it moved the position–attitude correlations at the first
-/// GPS fix by 3.5e-12 between backends.)
-///
-/// With it and the effective noise `R + Σ wᵢ eᵢ eᵢᵀ` (`eᵢ = Δzᵢ − H oᵢ`, `oᵢ` the drawn
-/// offsets) the Joseph form `(I − KH) P̄ (I − KH)ᵀ + K R_eff Kᵀ` is exactly the UKF's
-/// `P̄ − K S Kᵀ` in exact arithmetic, for any measurement model (`H P̄ Hᵀ + R_eff = S`,
-/// `P̄ Hᵀ = P_xz`). In floating point it is not: on the INS the first GPS fix takes the
-/// latitude variance from 4e-4 to 6e-13 rad², which `P̄ − K S Kᵀ` forms as a difference of
-/// numbers ≈ 4e-4, leaving relative errors ≈ 1e-7 that the later fixes amplify (a 4-ulp
-/// change of P₀ moves the state by 5.5e-6 relative within 0.8 s; the EKF's standard form
-/// does the same, its Joseph form does not).
+/// One triangular solve rather than two keeps structural zeros of `H` exactly zero (column
+/// `i` of `L` moves only the states from `i` on). With `H` and the effective noise
+/// `R + Σ wᵢ eᵢ eᵢᵀ` the Joseph form equals the UKF's `P̄ − K S Kᵀ` in exact arithmetic,
+/// without that form's cancellation when an update shrinks a variance by orders of
+/// magnitude.
 fn statistical_linearization<const D: usize, const M: usize>(
     factor: &SMatrix<f64, D, D>,
     sqrt_scale: f64,

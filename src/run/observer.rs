@@ -105,7 +105,7 @@ impl<A: RunObserver, B: RunObserver> RunObserver for (A, B) {
 }
 
 /// Wall time inside the filter's predicts and updates (the recording and the merge are not
-/// counted). Each hook reads the clock (≈ 25 ns a read), so time only runs you want timed.
+/// counted). Each hook reads the clock, which is not free, so time only runs you want timed.
 #[derive(Debug, Clone, Default)]
 pub struct Timing {
     /// Time in predicts (input steps and the partial steps to measurement stamps).

@@ -75,7 +75,7 @@ impl<const U: usize> InputStream<U> {
     }
 
     /// Samples at `times`, each interval driven by the mean of the samples at its two ends
-    /// (what a sensor that integrates over its sample interval reports; the RD-08 IMU).
+    /// (what a sensor that integrates over its sample interval reports).
     pub fn interval_mean(
         times: &[f64],
         samples: &[SVector<f64, U>],
