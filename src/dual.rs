@@ -327,6 +327,7 @@ impl<const N: usize> Scalar for Dual<N> {
 
 /// `num_dual`'s vector dual behind the same trait: used to cross-check [`Dual`] and to
 /// benchmark the two on the same model.
+#[cfg(feature = "num-dual")]
 impl<const N: usize> Scalar for num_dual::DualSVec64<N> {
     fn from_f64(value: f64) -> Self {
         num_dual::DualNum::from_re(value)

@@ -146,13 +146,11 @@ fn shortened(program: &str, mut args: Vec<String>) -> Vec<String> {
         args[k + 1] = "2".into();
     }
     match program {
-        "rd08" => {
-            if !has(&args, "--help") {
-                if !has(&args, "--duration") {
-                    args.extend(["--duration".into(), "6".into()]);
-                }
-                args.push("--no-plots".into());
+        "rd08" if !has(&args, "--help") => {
+            if !has(&args, "--duration") {
+                args.extend(["--duration".into(), "6".into()]);
             }
+            args.push("--no-plots".into());
         }
         "simulate" if !has(&args, "--duration") => {
             args.extend(["--duration".into(), "6".into()]);

@@ -6,7 +6,7 @@
 //!   the number of threads or on scheduling.
 //! - An [`Observer`] hears about the campaign as it runs; every method defaults to doing
 //!   nothing (the argmin shape), so an observer implements only what it needs.
-//!   [`ProgressObserver`] (an indicatif bar on stderr) is one implementation.
+//!   `ProgressObserver` (feature `progress`: an indicatif bar on stderr) is one implementation.
 //! - The reducers take plain numbers — per-run series of `f64`, not engine types — so they
 //!   serve any filter: [`Anees`] (ANEES over a common time grid, with χ² bounds),
 //!   [`AnisPerUpdate`] and [`PooledAnis`] (ANIS two ways), [`Rms`] (RMS error over runs and
@@ -15,15 +15,19 @@
 //! The harness does not know what a run computes: it hands the closure a [`RunIndex`] and
 //! keeps what comes back, successes and failures alike.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use indicatif::{ProgressBar, ProgressStyle};
+#[cfg(feature = "parallel")]
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::stats::chi2_mean_bounds;
+
+#[cfg(feature = "progress")]
+mod progress;
+#[cfg(feature = "progress")]
+pub use progress::ProgressObserver;
 
 // ---------------------------------------------------------------------------------------
 // The harness
@@ -65,10 +69,12 @@ pub struct MonteCarlo {
     pub base_seed: u64,
     /// Worker threads: `None` (or `Some(0)`) uses rayon's global pool (one thread per core
     /// unless `RAYON_NUM_THREADS` says otherwise); `Some(n)` builds a local pool of `n`
-    /// threads for this campaign.
+    /// threads for this campaign. Without the `parallel` feature every campaign runs on
+    /// the calling thread.
     pub threads: Option<usize>,
     /// Show a progress bar on stderr in [`MonteCarlo::run`]. The bar hides itself when
     /// stderr is not a terminal; off by default so that libraries and tests stay silent.
+    /// Needs the `progress` feature (without it no bar is drawn).
     pub progress: bool,
 }
 
@@ -163,7 +169,7 @@ impl MonteCarlo {
 
     /// Runs `f` once per run, in parallel, and collects the outcomes in run order.
     ///
-    /// Shows a [`ProgressObserver`] bar when [`MonteCarlo::progress`] is set; use
+    /// Shows a `ProgressObserver` bar (feature `progress`) when [`MonteCarlo::progress`] is set; use
     /// [`MonteCarlo::run_observed`] for other observers. See the type's docs for an example.
     ///
     /// A run that returns `Err` is kept in the campaign with its index and seed. A run that
@@ -175,11 +181,11 @@ impl MonteCarlo {
         R: Send,
         E: Send,
     {
+        #[cfg(feature = "progress")]
         if self.progress {
-            self.run_observed(&ProgressObserver::new(), f)
-        } else {
-            self.run_observed(&(), f)
+            return self.run_observed(&ProgressObserver::new(), f);
         }
+        self.run_observed(&(), f)
     }
 
     /// [`MonteCarlo::run`] reporting to `observer` (and ignoring [`MonteCarlo::progress`];
@@ -209,25 +215,33 @@ impl MonteCarlo {
                 result,
             }
         };
+        #[cfg(feature = "parallel")]
         let parallel = || (0..self.runs).into_par_iter().map(one).collect::<Vec<_>>();
-
+        #[cfg(feature = "parallel")]
         let pool = match self.threads {
             Some(n) if n > 0 => Some(rayon::ThreadPoolBuilder::new().num_threads(n).build()),
             _ => None,
         };
+        #[cfg(feature = "parallel")]
         let threads = match &pool {
             None => rayon::current_num_threads(),
             Some(Ok(pool)) => pool.current_num_threads(),
             Some(Err(_)) => 1,
         };
+        // Without rayon every campaign runs on the calling thread, with the same results.
+        #[cfg(not(feature = "parallel"))]
+        let threads = 1;
 
         observer.on_start(self.runs, threads);
         let start = Instant::now();
+        #[cfg(feature = "parallel")]
         let runs = match &pool {
             None => parallel(),
             Some(Ok(pool)) => pool.install(parallel),
             Some(Err(_)) => (0..self.runs).map(one).collect(),
         };
+        #[cfg(not(feature = "parallel"))]
+        let runs: Vec<_> = (0..self.runs).map(one).collect();
         let wall_time = start.elapsed();
 
         let campaign = Campaign {
@@ -343,87 +357,6 @@ impl<A: Observer, B: Observer> Observer for (A, B) {
     fn on_finish(&self, wall_time: Duration, failed: usize) {
         self.0.on_finish(wall_time, failed);
         self.1.on_finish(wall_time, failed);
-    }
-}
-
-/// An indicatif progress bar: runs done, rate, ETA, and the number of failed runs.
-///
-/// [`ProgressObserver::new`] draws on stderr and hides itself when stderr is not a
-/// terminal (redirected, or captured by a CI log).
-#[derive(Debug, Clone)]
-pub struct ProgressObserver {
-    bar: ProgressBar,
-    failed: std::sync::Arc<AtomicUsize>,
-}
-
-/// The bar's indicatif template.
-const PROGRESS_TEMPLATE: &str =
-    "{elapsed_precise} [{bar:40}] {pos}/{len} runs ({rate} runs/s, eta {eta}) {msg}";
-
-impl ProgressObserver {
-    /// A bar on stderr (hidden when stderr is not a terminal).
-    pub fn new() -> Self {
-        Self::with_bar(ProgressBar::new(0))
-    }
-
-    /// A bar that draws nowhere, for callers that want the bookkeeping only.
-    pub fn hidden() -> Self {
-        Self::with_bar(ProgressBar::hidden())
-    }
-
-    /// An observer driving `bar` (its length is set when the campaign starts, its style
-    /// replaced by the harness's).
-    pub fn with_bar(bar: ProgressBar) -> Self {
-        let style = ProgressStyle::with_template(PROGRESS_TEMPLATE)
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .with_key(
-                "rate",
-                |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
-                    let _ = write!(w, "{:.0}", state.per_sec());
-                },
-            )
-            .progress_chars("=> ");
-        bar.set_style(style);
-        Self {
-            bar,
-            failed: Default::default(),
-        }
-    }
-
-    /// The underlying bar.
-    pub fn bar(&self) -> &ProgressBar {
-        &self.bar
-    }
-}
-
-impl Default for ProgressObserver {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl Observer for ProgressObserver {
-    fn on_start(&self, runs: usize, _threads: usize) {
-        self.failed.store(0, Ordering::Relaxed);
-        self.bar.set_length(runs as u64);
-        self.bar.reset();
-    }
-
-    fn on_run_done(&self, _run: RunIndex, _elapsed: Duration, succeeded: bool) {
-        if !succeeded {
-            let failed = self.failed.fetch_add(1, Ordering::Relaxed) + 1;
-            self.bar.set_message(format!("{failed} failed"));
-        }
-        self.bar.inc(1);
-    }
-
-    fn on_finish(&self, _wall_time: Duration, failed: usize) {
-        // Workers set the message racing each other (one may write a stale count after a
-        // later one): the final count comes from the campaign.
-        if failed > 0 {
-            self.bar.set_message(format!("{failed} failed"));
-        }
-        self.bar.finish();
     }
 }
 
@@ -853,6 +786,7 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, StandardNormal};
+    use std::sync::atomic::{AtomicUsize, Ordering};
 
     fn quiet(runs: usize) -> MonteCarlo {
         MonteCarlo::new(runs).with_progress(false)
@@ -984,11 +918,6 @@ mod tests {
         assert_eq!((bar.position(), bar.length()), (12, Some(12)));
         assert!(bar.is_finished());
         assert_eq!(bar.message(), "6 failed");
-    }
-
-    #[test]
-    fn progress_template_is_valid() {
-        assert!(ProgressStyle::with_template(PROGRESS_TEMPLATE).is_ok());
     }
 
     #[test]
