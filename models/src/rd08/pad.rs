@@ -263,10 +263,10 @@ const REST_WINDOW_S: f64 = 0.5;
 /// Largest departure of a window's mean |f| from normal gravity on a vehicle at rest
 /// (m/s²): far above the sensor noise and biases of Table 2 (‖b_a‖ ≈ 0.3 m/s²), far below
 /// the thrust of a motor (RD-08: ≈ 10 g).
-const REST_FORCE_TOLERANCE: f64 = 1.0;
+pub const REST_FORCE_TOLERANCE: f64 = 1.0;
 /// Largest mean |ω| of a window on a vehicle at rest (rad/s, ≈ 11 °/s): above the gyro
 /// biases and noise of Table 2 (‖b_g‖ ≈ 0.024 rad/s) with a wide margin for pad vibration.
-const REST_RATE_LIMIT: f64 = 0.2;
+pub const REST_RATE_LIMIT: f64 = 0.2;
 
 /// The IMU does not show the vehicle at rest over a pad wait (a log without a pad wait,
 /// e.g. one that starts at ignition).
