@@ -21,7 +21,7 @@ use fusekit::montecarlo::{MonteCarlo, ProgressObserver};
 use fusekit::EngineKind;
 use fusekit_models::campaign::{campaign_table, run_campaign};
 use fusekit_models::io;
-use fusekit_models::rd08::{InitialError, QVariant, Scenario};
+use fusekit_models::rd08::{InitialEstimate, QVariant, Scenario};
 use fusekit_models::report::{comparison_table, write_comparison};
 use fusekit_models::rocket::Rocket;
 use fusekit_models::sensors::BiasModel;
@@ -178,9 +178,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(v) = args.init {
         scenario.initial_error = match v {
-            InitArg::Paper => InitialError::Paper,
-            InitArg::Drawn => InitialError::DrawnFromP0,
-            InitArg::Truth => InitialError::Truth,
+            InitArg::Paper => InitialEstimate::Paper,
+            InitArg::Drawn => InitialEstimate::DrawnFromP0,
+            InitArg::Truth => InitialEstimate::Truth,
         };
     }
     let biases = args.biases.or((args.runs > 1).then_some(BiasArg::Random));

@@ -88,7 +88,7 @@ pub(crate) fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {
 ///
 /// One pass in the common case: a finite sum of squares means every entry is finite.
 #[inline(always)]
-pub(crate) fn check_bounded(what: &'static str, values: &[f64]) -> Result<()> {
+pub(crate) fn check_no_overflow(what: &'static str, values: &[f64]) -> Result<()> {
     // Four partial sums let the compiler vectorise (a float sum is not reassociated).
     let mut partial = [0.0f64; 4];
     let chunks = values.chunks_exact(4);

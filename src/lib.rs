@@ -47,7 +47,7 @@ pub use model::{
     Continuous, Discrete, DiscreteProcessModel, Integrator, MeasurementModel, ProcessModel,
     Propagator, Transition,
 };
-pub use montecarlo::{Campaign, MonteCarlo, Observer, RunIndex};
+pub use montecarlo::{Campaign, CampaignObserver, MonteCarlo, RunIndex};
 pub use scalar::Scalar;
 
 /// The README's code blocks, run as doctests.

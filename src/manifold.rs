@@ -48,7 +48,7 @@ pub trait StateSpace<const N: usize, const D: usize> {
 
     /// `J M` (`D×C`) with `J` = [`StateSpace::tangent_of_ambient`] at `x`: ambient
     /// columns read in the tangent space. A space may use its structure (same values).
-    fn tangent_of_ambient_times<const C: usize>(
+    fn tangent_of_ambient_left_product<const C: usize>(
         &self,
         x: &SVector<f64, N>,
         m: &SMatrix<f64, N, C>,
@@ -59,7 +59,7 @@ pub trait StateSpace<const N: usize, const D: usize> {
     /// `M E` (`R×D`) with `E` = [`StateSpace::ambient_of_tangent`] at `x`: a map of
     /// ambient vectors applied to tangent perturbations. A space may use its structure
     /// (same values).
-    fn times_ambient_of_tangent<const R: usize>(
+    fn ambient_of_tangent_right_product<const R: usize>(
         &self,
         x: &SVector<f64, N>,
         m: &SMatrix<f64, R, N>,
@@ -215,7 +215,7 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
     }
 
     /// Row by row: the Euclidean rows of `M` copied, the rotation rows `Jq M_q`.
-    fn tangent_of_ambient_times<const C: usize>(
+    fn tangent_of_ambient_left_product<const C: usize>(
         &self,
         x: &SVector<f64, N>,
         m: &SMatrix<f64, N, C>,
@@ -231,7 +231,7 @@ impl<const AT: usize, const N: usize, const D: usize> StateSpace<N, D>
 
     /// Column by column: the Euclidean columns of `M` copied, the rotation columns
     /// `M_q Eq`.
-    fn times_ambient_of_tangent<const R: usize>(
+    fn ambient_of_tangent_right_product<const R: usize>(
         &self,
         x: &SVector<f64, N>,
         m: &SMatrix<f64, R, N>,
@@ -1048,11 +1048,11 @@ mod tests {
         let x = SVector::<f64, 8>::from_column_slice(&[1.0, 2.0, q[0], q[1], q[2], q[3], 3.0, 4.0]);
         let m = SMatrix::<f64, 8, 5>::from_fn(|r, c| ((r * 5 + c * 3) % 11) as f64 / 11.0 - 0.4);
         let want = sp.tangent_of_ambient(&x) * m;
-        let got = sp.tangent_of_ambient_times(&x, &m);
+        let got = sp.tangent_of_ambient_left_product(&x, &m);
         assert!((got - want).amax() < 1e-15, "{got} vs {want}");
         let m = m.transpose();
         let want = m * sp.ambient_of_tangent(&x);
-        let got = sp.times_ambient_of_tangent(&x, &m);
+        let got = sp.ambient_of_tangent_right_product(&x, &m);
         assert!((got - want).amax() < 1e-15, "{got} vs {want}");
     }
 

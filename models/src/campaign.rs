@@ -17,7 +17,7 @@
 //! - cost: the median over runs of the time per IMU step and per GPS update.
 
 use fusekit::montecarlo::{
-    Anees, MonteCarlo, Observer, PooledAnis, ReduceError, RunIndex, DEFAULT_CONFIDENCE,
+    Anees, CampaignObserver, MonteCarlo, PooledAnis, ReduceError, RunIndex, DEFAULT_CONFIDENCE,
 };
 use serde::Serialize;
 
@@ -123,7 +123,7 @@ pub enum CampaignError {
 /// over `engines` (with the smoothers if [`Scenario::smoother`] is on), seeds from
 /// `mc.base_seed`. The campaign's outcome depends only on its configuration, not on the
 /// number of threads (timings aside).
-pub fn run_campaign<O: Observer + ?Sized>(
+pub fn run_campaign<O: CampaignObserver + ?Sized>(
     scenario: &Scenario,
     flight: &Trajectory,
     engines: &[EngineKind],

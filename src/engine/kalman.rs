@@ -13,7 +13,7 @@ use super::{
 use crate::autodiff::jacobian;
 use crate::backend::{sparse_sandwich, symmetrize, vectorized, Backend, NalgebraFixed};
 use crate::dual::Dual;
-use crate::error::{check_bounded, check_finite, FilterError, Result};
+use crate::error::{check_finite, check_no_overflow, FilterError, Result};
 use crate::manifold::{
     ambient_covariance, chart_jacobian, missing_direction_variance, Euclidean, StateSpace,
 };
@@ -284,8 +284,8 @@ where
         );
         let mut p = SMatrix::<f64, K, K>::zeros();
         self.backend.propagate(&phi, &self.p, &q, &mut p);
-        check_bounded("predicted state", x.as_slice())?;
-        check_bounded("predicted covariance", p.as_slice())?;
+        check_no_overflow("predicted state", x.as_slice())?;
+        check_no_overflow("predicted covariance", p.as_slice())?;
         if self.config.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
@@ -367,8 +367,8 @@ where
             p = self.backend.sandwich(&reset, &p);
         }
         p = symmetrize(&p);
-        check_bounded("updated state", x.as_slice())?;
-        check_bounded("updated covariance", p.as_slice())?;
+        check_no_overflow("updated state", x.as_slice())?;
+        check_no_overflow("updated covariance", p.as_slice())?;
         if self.config.normalization != Normalization::Never {
             self.space.normalize(&mut x);
         }

@@ -52,9 +52,9 @@ pub(crate) fn step_jacobians<P, C, const N: usize, const K: usize, const U: usiz
         // the ambient passes through `f` and two small chart Jacobians.
         let center = propagator.linearization_map(x, u, t, dt);
         add_identity(&mut a);
-        let moved = chart.times_ambient_of_tangent(x, &a);
-        *phi = chart.tangent_of_ambient_times(&center, &moved);
-        *g = chart.tangent_of_ambient_times(&center, &g_ambient);
+        let moved = chart.ambient_of_tangent_right_product(x, &a);
+        *phi = chart.tangent_of_ambient_left_product(&center, &moved);
+        *g = chart.tangent_of_ambient_left_product(&center, &g_ambient);
     } else {
         let center = propagator.linearization_map(x, u, t, dt);
         *phi = jacobian(&SVector::<f64, K>::zeros(), |d| {
@@ -178,7 +178,7 @@ where
     if let Some(g) = euler_input_jacobian::<P, N, N, U>(propagator, x, u, t, dt) {
         // The chain rule, as for Φ in `step_jacobians`: G = T (∂f/∂u)ΔT, T at x⁺.
         let center = propagator.linearization_map(x, u, t, dt);
-        return chart.tangent_of_ambient_times(&center, &g);
+        return chart.tangent_of_ambient_left_product(&center, &g);
     }
     let center = propagator.linearization_map(x, u, t, dt);
     jacobian(u, |ud| {

@@ -20,7 +20,7 @@ use super::{
 use crate::autodiff::jacobian;
 use crate::backend::{symmetrize, vectorized, Backend, NalgebraFixed};
 use crate::dual::Dual;
-use crate::error::{check_bounded, check_finite, FilterError, Result};
+use crate::error::{check_finite, check_no_overflow, FilterError, Result};
 use crate::manifold::StateSpace;
 use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
@@ -558,8 +558,8 @@ where
         process_noise(noise, w_now.as_ref(), space, space, &x0, &g, dt, &mut q);
         p += q;
         p = symmetrize(&p);
-        check_bounded("predicted state", x.as_slice())?;
-        check_bounded("predicted covariance", p.as_slice())?;
+        check_no_overflow("predicted state", x.as_slice())?;
+        check_no_overflow("predicted covariance", p.as_slice())?;
         if self.config.kalman.normalization == Normalization::Always {
             self.space.normalize(&mut x);
         }
@@ -684,8 +684,8 @@ where
             p = self.backend.sandwich(&reset, &p);
         }
         p = symmetrize(&p);
-        check_bounded("updated state", x.as_slice())?;
-        check_bounded("updated covariance", p.as_slice())?;
+        check_no_overflow("updated state", x.as_slice())?;
+        check_no_overflow("updated covariance", p.as_slice())?;
         if self.config.kalman.normalization != Normalization::Never {
             self.space.normalize(&mut x);
         }

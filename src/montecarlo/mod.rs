@@ -4,7 +4,7 @@
 //!   the outcomes *in run order* into a [`Campaign`]. Run `i` gets the seed
 //!   `base_seed + i`, so a campaign's results depend only on its configuration, never on
 //!   the number of threads or on scheduling.
-//! - An [`Observer`] hears about the campaign as it runs; every method defaults to doing
+//! - An [`CampaignObserver`] hears about the campaign as it runs; every method defaults to doing
 //!   nothing (the argmin shape), so an observer implements only what it needs.
 //!   `ProgressObserver` (feature `progress`: an indicatif bar on stderr) is one implementation.
 //! - The reducers take plain numbers — per-run series of `f64`, not engine types — so they
@@ -191,7 +191,7 @@ impl MonteCarlo {
     /// [`MonteCarlo::run`] reporting to `observer` (and ignoring [`MonteCarlo::progress`];
     /// pass `(ProgressObserver::new(), my_observer)` for both).
     ///
-    /// [`Observer::on_run_done`] is called from the worker threads, in completion order.
+    /// [`CampaignObserver::on_run_done`] is called from the worker threads, in completion order.
     ///
     /// If a local pool of [`MonteCarlo::threads`] threads cannot be built (the OS refused
     /// the threads), the runs execute one after another on the calling thread and
@@ -201,7 +201,7 @@ impl MonteCarlo {
         F: Fn(RunIndex) -> Result<R, E> + Sync,
         R: Send,
         E: Send,
-        O: Observer + ?Sized,
+        O: CampaignObserver + ?Sized,
     {
         let one = |index: usize| {
             let run = self.run_index(index);
@@ -311,7 +311,7 @@ impl<R, E> Campaign<R, E> {
 ///
 /// Methods take `&self` and may be called from several worker threads at once (hence
 /// `Sync`): keep state in atomics or behind a lock.
-pub trait Observer: Sync {
+pub trait CampaignObserver: Sync {
     /// Before the first run: how many runs, on how many threads.
     fn on_start(&self, runs: usize, threads: usize) {
         let _ = (runs, threads);
@@ -330,9 +330,9 @@ pub trait Observer: Sync {
 }
 
 /// The silent observer.
-impl Observer for () {}
+impl CampaignObserver for () {}
 
-impl<T: Observer + ?Sized> Observer for &T {
+impl<T: CampaignObserver + ?Sized> CampaignObserver for &T {
     fn on_start(&self, runs: usize, threads: usize) {
         (**self).on_start(runs, threads);
     }
@@ -345,7 +345,7 @@ impl<T: Observer + ?Sized> Observer for &T {
 }
 
 /// Two observers, both told everything (first `.0`, then `.1`).
-impl<A: Observer, B: Observer> Observer for (A, B) {
+impl<A: CampaignObserver, B: CampaignObserver> CampaignObserver for (A, B) {
     fn on_start(&self, runs: usize, threads: usize) {
         self.0.on_start(runs, threads);
         self.1.on_start(runs, threads);
@@ -874,7 +874,7 @@ mod tests {
             seeds: AtomicUsize,
             finished: AtomicUsize,
         }
-        impl Observer for Counting {
+        impl CampaignObserver for Counting {
             fn on_start(&self, runs: usize, threads: usize) {
                 assert_eq!((runs, threads), (12, 2));
                 self.started.fetch_add(1, Ordering::Relaxed);
@@ -893,7 +893,7 @@ mod tests {
         }
         /// Implements nothing: every method is the default no-op.
         struct Nothing;
-        impl Observer for Nothing {}
+        impl CampaignObserver for Nothing {}
 
         let counting = Counting::default();
         let observers = (Nothing, (&counting, ProgressObserver::hidden()));

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{Observer, RunIndex};
+use super::{CampaignObserver, RunIndex};
 
 /// An indicatif progress bar: runs done, rate, ETA, and the number of failed runs.
 ///
@@ -64,7 +64,7 @@ impl Default for ProgressObserver {
     }
 }
 
-impl Observer for ProgressObserver {
+impl CampaignObserver for ProgressObserver {
     fn on_start(&self, runs: usize, _threads: usize) {
         self.failed.store(0, Ordering::Relaxed);
         self.bar.set_length(runs as u64);

@@ -3,8 +3,8 @@
 //!
 //! Decisions the paper leaves open, made here and configurable:
 //! - **Initial estimate**: the paper's Table 1 for velocity, position and attitude, and zero
-//!   for the sensor biases, which the filter does not know ([`InitialError::Paper`]);
-//!   [`InitialError::DrawnFromP0`] draws every state from `N(x₀, P₀)` instead.
+//!   for the sensor biases, which the filter does not know ([`InitialEstimate::Paper`]);
+//!   [`InitialEstimate::DrawnFromP0`] draws every state from `N(x₀, P₀)` instead.
 //! - **Initial covariance**: Table 3 states σ per ambient component (the quaternion's four
 //!   included); the additive EKF takes that `P₀` as is, the tangent engines read it as
 //!   `J P₀ Jᵀ` ([`Scenario::builder`]).
@@ -57,7 +57,7 @@ impl QVariant {
 /// How the initial estimate is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum InitialError {
+pub enum InitialEstimate {
     /// The paper's start: velocity, position and attitude from Table 1 (the true state at
     /// ignition), sensor biases estimated as zero (the true biases are the sensors' 5σ).
     #[default]
@@ -115,7 +115,7 @@ pub struct Scenario {
     /// Initial uncertainty.
     pub initial_sigma: InitialSigma,
     /// How the initial estimate is chosen.
-    pub initial_error: InitialError,
+    pub initial_error: InitialEstimate,
     /// Sensor models (Table 2).
     pub sensors: SensorConfig,
     /// The UKF's sigma-point rule (used when `engine = "ukf"`).
@@ -141,7 +141,7 @@ impl Default for Scenario {
             q_variant: QVariant::Consistent,
             filter: KalmanConfig::default(),
             initial_sigma: InitialSigma::default(),
-            initial_error: InitialError::Paper,
+            initial_error: InitialEstimate::Paper,
             sensors: SensorConfig::default(),
             sigma_points: SigmaPoints::default(),
             cholesky_repair: CholeskyRepair::default(),
@@ -263,16 +263,16 @@ impl Scenario {
         SMatrix::from_diagonal(&self.initial_sigmas().map(|s| s * s))
     }
 
-    /// The initial estimate for true initial state `x0` (see [`InitialError`]).
+    /// The initial estimate for true initial state `x0` (see [`InitialEstimate`]).
     pub fn initial_estimate(&self, x0: &SVector<f64, NX>) -> SVector<f64, NX> {
         match self.initial_error {
-            InitialError::Truth => *x0,
-            InitialError::Paper => {
+            InitialEstimate::Truth => *x0,
+            InitialEstimate::Paper => {
                 let mut x = *x0;
                 x.fixed_rows_mut::<6>(GYRO_BIAS).fill(0.0);
                 x
             }
-            InitialError::DrawnFromP0 => {
+            InitialEstimate::DrawnFromP0 => {
                 // Its own stream, so the draw does not depend on how much noise the sensors used.
                 let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x1D1E_57A7_E000_0000);
                 let sig = self.initial_sigmas();

@@ -15,6 +15,6 @@ pub mod pad;
 pub mod record;
 
 pub use case::{truth_states, CaseError, Rd08Case};
-pub use config::{InitialError, InitialSigma, InsEngine, QVariant, Scenario, ScenarioError};
+pub use config::{InitialEstimate, InitialSigma, InsEngine, QVariant, Scenario, ScenarioError};
 pub use flight::{fly_filter, run_flight, smooth_flight, FlightData, FlightObserver, NamedRun};
 pub use record::{Estimate, FilterRun, UNAIDED_LABEL};
