@@ -4,6 +4,7 @@ use thiserror::Error;
 
 /// What can go wrong inside an engine step. A step that fails leaves the filter as it was.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum FilterError {
     /// An input, measurement or computed quantity holds NaN or ±∞.
     #[error("non-finite value in {what} at index {index}")]

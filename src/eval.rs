@@ -64,6 +64,7 @@ impl Block {
 
 /// Why a run could not be evaluated.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum EvalError {
     /// Not one true state per estimate.
     #[error("{estimates} estimates for {truth} true states")]

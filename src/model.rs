@@ -108,6 +108,7 @@ pub trait MeasurementModel<const N: usize, const M: usize> {
 /// the step (zero-order hold, as IMU samples are).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Integrator {
     /// Classical fourth-order Runge–Kutta (the paper's eq. 32).
     #[default]
@@ -119,6 +120,7 @@ pub enum Integrator {
 /// How the state transition matrix Φ of a step is obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Transition {
     /// `Φ = I + FΔT`, `F = ∂f/∂x` at the estimate (the paper's eq. 33).
     #[default]

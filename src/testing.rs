@@ -47,6 +47,7 @@ impl Default for Tolerance {
 
 /// Why a model failed a conformance check.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum ConformanceError {
     /// An output was NaN or infinite at a sample.
     #[error("sample {sample}: non-finite {what} at index {index}")]

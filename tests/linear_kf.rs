@@ -241,6 +241,7 @@ impl Textbook {
         self.p = match self.form {
             CovarianceUpdate::Joseph => ikh * self.p * ikh.transpose() + k * r * k.transpose(),
             CovarianceUpdate::Standard => ikh * self.p,
+            other => panic!("the textbook filter has no {other:?} update"),
         };
         TextbookInnovation {
             residual,

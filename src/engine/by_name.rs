@@ -27,6 +27,7 @@ use crate::model::{MeasurementModel, Propagator};
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum EngineKind {
     /// The extended Kalman filter on the ambient state ([`Ekf`]).
     #[default]
@@ -202,6 +203,7 @@ where
 
 /// The initial covariance a [`FilterBuilder`] hands every engine.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub enum InitialCovariance<const N: usize, const D: usize> {
     /// In the model's tangent space (`D×D`): what every engine takes. The additive EKF
     /// carries it in ambient coordinates by [`crate::manifold::ambient_covariance`].

@@ -90,6 +90,7 @@ pub trait Filter<const N: usize, const D: usize, const U: usize> {
 /// Which χ² gate a measurement update applies.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Gate {
     /// The filter's own policy ([`KalmanConfig::gate_probability`]).
     #[default]
@@ -136,6 +137,7 @@ pub struct Innovation<const M: usize> {
 /// The covariance measurement-update form.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum CovarianceUpdate {
     /// `P = (I − KH) P̄ (I − KH)ᵀ + K R Kᵀ`: keeps P symmetric positive semi-definite even
     /// with round-off (the paper's eq. 36). The UKF uses its statistically linearised `H`
@@ -150,6 +152,7 @@ pub enum CovarianceUpdate {
 /// e.g. quaternion renormalisation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Normalization {
     /// Never: the raw state drifts off the manifold.
     Never,
@@ -164,6 +167,7 @@ pub enum Normalization {
 /// step (≈ `C ΔT`, `C = ∂f/∂u`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum InputNoiseScaling {
     /// `Q = C W Cᵀ ΔT²`: consistent when `W` holds per-sample variances (erratum 3 of the
     /// reference paper) and each predict spans one sample interval. A predict split at a

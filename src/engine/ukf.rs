@@ -32,6 +32,7 @@ use crate::stats::chi2_quantile;
 /// `{ kind = "julier", kappa = .. }` or `{ kind = "cubature" }`; any other key is an error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "kind", from = "SigmaPointsFile")]
+#[non_exhaustive]
 pub enum SigmaPoints {
     /// Van der Merwe's scaled points: `λ = α²(D + κ) − D`, `2D + 1` points.
     Merwe {
@@ -152,6 +153,7 @@ impl SigmaPoints {
 /// other key is an error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "kind", from = "CholeskyRepairFile")]
+#[non_exhaustive]
 pub enum CholeskyRepair {
     /// Report [`FilterError::NotPositiveDefinite`]; the filter is unchanged.
     Error,

@@ -369,6 +369,7 @@ pub const DEFAULT_CONFIDENCE: f64 = 0.95;
 
 /// Why a reducer could not reduce its input.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum ReduceError {
     /// No runs were given.
     #[error("no runs to reduce")]

@@ -104,6 +104,7 @@ impl<const N: usize, const D: usize> Estimate<N, D> {
 /// Which estimates a run keeps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Recording {
     /// The start, every `k`-th input step, and the last step (`Every(1)`: the whole grid).
     /// The start's estimate is the filter as the run found it, before the measurements
@@ -122,6 +123,7 @@ impl Default for Recording {
 /// What to do with measurements stamped outside the run's span.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum OutOfSpan {
     /// Refuse to run ([`RunError::OutOfSpan`] names the first such sample).
     #[default]
@@ -213,6 +215,7 @@ pub struct RunRecord<const N: usize, const D: usize> {
 
 /// Why a run did not start, or stopped.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum RunError<const N: usize, const D: usize> {
     /// A sample of a stream (or of the input, stream "input") is malformed.
     #[error("stream {stream:?}, sample {index}: {what}")]

@@ -98,9 +98,11 @@ where
     };
     let mut streams: Vec<&mut dyn MeasurementSource<F, NX, NE, NU>> = vec![&mut gps];
     let mut timing = Timing::default();
+    // Per-step timing only where steps are recorded: with the final estimate alone the
+    // run is the filters' own cost.
     let result = match recording {
         Recording::Final => run(filter, &inputs, &mut streams, &config, observer),
-        Recording::Every(_) => {
+        _ => {
             let mut timed = (&mut timing, observer);
             run(filter, &inputs, &mut streams, &config, &mut timed)
         }

@@ -152,7 +152,7 @@ pub fn locate(
         RunError::Filter { stream, index, .. } => (stream.as_deref(), *index),
         RunError::OutOfSpan { stream, index, .. }
         | RunError::InvalidSample { stream, index, .. } => (Some(stream.as_str()), *index),
-        RunError::Span { .. } => return None,
+        _ => return None,
     };
     match stream {
         // A predict over input step k holds the mean of IMU samples k and k + 1.
