@@ -63,10 +63,7 @@ struct Scored {
 
 /// Runs every engine and its smoother on `case`: six rows, engine by engine.
 fn fly_all(case: &mut Case, recording: Recording) -> Result<Vec<Scored>, String> {
-    let config = RunConfig {
-        recording,
-        ..RunConfig::default()
-    };
+    let config = RunConfig::default().with_recording(recording);
     let score = |estimates: &[Estimate<N, D>], case: &Case| {
         evaluate(
             &AhrsSpace::default(),

@@ -19,6 +19,23 @@
 //! - [`montecarlo`]: the parallel Monte Carlo harness and its ANEES / ANIS / RMS reducers.
 #![deny(missing_docs)]
 
+/// `with_<field>(self, value) -> Self` for fields of a `#[non_exhaustive]` config struct,
+/// which other crates cannot build with a literal: `RunConfig::default().with_until(..)`.
+macro_rules! with_setters {
+    ($ty:ty { $($(#[$doc:meta])* $name:ident => $field:ident: $t:ty),* $(,)? }) => {
+        impl $ty {
+            $(
+                $(#[$doc])*
+                #[must_use]
+                pub fn $name(mut self, $field: $t) -> Self {
+                    self.$field = $field;
+                    self
+                }
+            )*
+        }
+    };
+}
+
 pub mod autodiff;
 pub mod backend;
 pub mod dual;

@@ -159,10 +159,7 @@ struct EngineRun {
 }
 
 fn fly_engines(case: &mut Case) -> Result<Vec<EngineRun>, String> {
-    let config = RunConfig {
-        recording: Recording::Every(10),
-        ..RunConfig::default()
-    };
+    let config = RunConfig::default().with_recording(Recording::Every(10));
     let space = AhrsSpace::default();
     let builder = case.builder().smoothing(true);
     EngineKind::ALL

@@ -230,13 +230,7 @@ fn ukf_joseph_form_does_not_amplify_round_off() {
     let gps = scenario.gps_model();
     let t_end = case.log.imu[80].t;
     let run = |p0: SMatrix<f64, NE, NE>, update: CovarianceUpdate| {
-        let config = UkfConfig {
-            kalman: KalmanConfig {
-                update,
-                ..KalmanConfig::default()
-            },
-            ..UkfConfig::default()
-        };
+        let config = UkfConfig::default().with_kalman(KalmanConfig::default().with_update(update));
         let mut f = Ukf::new(
             Continuous::new(Ins),
             InsSpace::default(),

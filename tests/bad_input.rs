@@ -308,10 +308,7 @@ fn predict_to_the_past_is_rejected() {
 
 #[test]
 fn gated_outlier_is_reported_and_ignored() {
-    let gate = KalmanConfig {
-        gate_probability: Some(0.99),
-        ..KalmanConfig::default()
-    };
+    let gate = KalmanConfig::default().with_gate_probability(Some(0.99));
     let threshold = fusekit::stats::chi2_quantile(0.99, 2);
     let gated = |f: &mut dyn FnMut(&Position, &Vector2<f64>) -> fusekit::Innovation<2>| {
         let inn = f(&good_sensor(), &Vector2::new(1e4, -1e4));
@@ -346,10 +343,7 @@ fn gated_outlier_is_reported_and_ignored() {
 #[test]
 fn invalid_gate_probability_is_rejected() {
     for p in [0.0, 1.0, -0.5, 1.5, f64::NAN, f64::INFINITY] {
-        let config = KalmanConfig {
-            gate_probability: Some(p),
-            ..KalmanConfig::default()
-        };
+        let config = KalmanConfig::default().with_gate_probability(Some(p));
         let f = Kalman::ekf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 0.0).unwrap();
         assert!(
             matches!(
@@ -454,14 +448,9 @@ fn ukf_repairs_or_rejects_a_covariance_that_fails_its_factor() {
     // Zero velocity variances: positive semi-definite, not definite.
     let singular = Matrix4::from_diagonal(&Vector4::new(4.0, 4.0, 0.0, 0.0));
     let ukf = |repair, update| {
-        let config = UkfConfig {
-            repair,
-            kalman: KalmanConfig {
-                update,
-                ..KalmanConfig::default()
-            },
-            ..UkfConfig::default()
-        };
+        let config = UkfConfig::default()
+            .with_repair(repair)
+            .with_kalman(KalmanConfig::default().with_update(update));
         Ukf::new(Discrete(Cv), Euclidean, x0(), singular, noise(), 0.0)
             .unwrap()
             .with_config(config)

@@ -402,10 +402,7 @@ fn run_against_textbook<F: Filter<4, 4, 2>>(
 }
 
 fn config(form: CovarianceUpdate) -> KalmanConfig {
-    KalmanConfig {
-        update: form,
-        ..KalmanConfig::default()
-    }
+    KalmanConfig::default().with_update(form)
 }
 
 /// Every propagator with the linear system it amounts to.
@@ -493,10 +490,7 @@ fn check_all_engines(model: Model, noise: Noise, form: CovarianceUpdate, events:
                 for sigma_points in SIGMA_POINTS {
                     let mut ukf = Ukf::new($propagator, Euclidean, x0(), p0(), pn.clone(), t0)
                         .unwrap()
-                        .with_config(UkfConfig {
-                            sigma_points,
-                            ..UkfConfig::default()
-                        })
+                        .with_config(UkfConfig::default().with_sigma_points(sigma_points))
                         .unwrap();
                     run_against_textbook(&mut ukf, &mut textbook(), events);
                     assert_eq!(ukf.repairs(), 0);

@@ -33,10 +33,7 @@ fn rd08() -> &'static Rd08Case {
 /// The default scenario with the χ² gate at 0.9999.
 fn gated() -> Scenario {
     Scenario {
-        filter: KalmanConfig {
-            gate_probability: Some(0.9999),
-            ..KalmanConfig::default()
-        },
+        filter: KalmanConfig::default().with_gate_probability(Some(0.9999)),
         ..Scenario::default()
     }
 }

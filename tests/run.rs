@@ -152,24 +152,15 @@ fn interleaved_streams_and_equal_stamps_run_in_time_then_stream_order() {
 fn recording_every_k_steps_and_the_final_estimate() {
     let times: Vec<f64> = (0..=10).map(|k| k as f64).collect();
     let inputs = InputStream::zero_order_hold(&times, &[SVector::zeros(); 11]).unwrap();
-    let every3 = RunConfig {
-        recording: Recording::Every(3),
-        ..RunConfig::default()
-    };
+    let every3 = RunConfig::default().with_recording(Recording::Every(3));
     let r = run(&mut Trace::default(), &inputs, &mut [], &every3, &mut ()).unwrap();
     let t: Vec<f64> = r.estimates.iter().map(|e| e.t).collect();
     assert_eq!(t, [0.0, 3.0, 6.0, 9.0, 10.0]);
-    let last = RunConfig {
-        recording: Recording::Final,
-        ..RunConfig::default()
-    };
+    let last = RunConfig::default().with_recording(Recording::Final);
     let r = run(&mut Trace::default(), &inputs, &mut [], &last, &mut ()).unwrap();
     assert_eq!(r.estimates.len(), 1);
     assert_eq!((r.estimates[0].t, r.steps), (10.0, 10));
-    let zero = RunConfig {
-        recording: Recording::Every(0),
-        ..RunConfig::default()
-    };
+    let zero = RunConfig::default().with_recording(Recording::Every(0));
     assert!(run(&mut Trace::default(), &inputs, &mut [], &zero, &mut ()).is_err());
 }
 
@@ -179,20 +170,14 @@ fn a_run_may_start_mid_grid_and_stop_at_a_grid_time() {
         t: 1.0,
         ..Trace::default()
     };
-    let config = RunConfig {
-        until: Some(2.0),
-        ..RunConfig::default()
-    };
+    let config = RunConfig::default().with_until(Some(2.0));
     let mut late = tags("late", &[1.0, 1.5, 2.0], &[1.0, 2.0, 3.0]);
     let record = run(&mut f, &grid3(), &mut [&mut late], &config, &mut ()).unwrap();
     assert_eq!(record.steps, 1);
     assert_eq!(f.time(), 2.0);
     assert_eq!(record.streams[0].innovations.len(), 3);
     // An end between grid times would leave what lies after the last step unfused.
-    let between = RunConfig {
-        until: Some(2.5),
-        ..RunConfig::default()
-    };
+    let between = RunConfig::default().with_until(Some(2.5));
     let err = run(&mut f.clone(), &grid3(), &mut [], &between, &mut ()).unwrap_err();
     assert!(matches!(err, RunError::Span { .. }), "{err}");
 }
@@ -224,10 +209,7 @@ fn samples_outside_the_span_are_refused_or_dropped_and_counted() {
         "{err}"
     );
 
-    let drop = RunConfig {
-        out_of_span: OutOfSpan::Drop,
-        ..RunConfig::default()
-    };
+    let drop = RunConfig::default().with_out_of_span(OutOfSpan::Drop);
     let mut f = Trace::default();
     let record = run(&mut f, &grid3(), &mut [&mut early], &drop, &mut ()).unwrap();
     assert_eq!(record.streams[0].dropped, 3);

@@ -252,6 +252,7 @@ impl<const U: usize, const D: usize> ProcessNoise<U, D> {
 /// The numerical policy of the Kalman engines.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct KalmanConfig {
     /// Covariance update form.
     pub update: CovarianceUpdate,
@@ -264,6 +265,17 @@ pub struct KalmanConfig {
     /// (error-state engines only).
     pub reset_covariance: bool,
 }
+
+with_setters!(KalmanConfig {
+    /// The same policy with [`KalmanConfig::update`] set.
+    with_update => update: CovarianceUpdate,
+    /// The same policy with [`KalmanConfig::gate_probability`] set.
+    with_gate_probability => gate_probability: Option<f64>,
+    /// The same policy with [`KalmanConfig::normalization`] set.
+    with_normalization => normalization: Normalization,
+    /// The same policy with [`KalmanConfig::reset_covariance`] set.
+    with_reset_covariance => reset_covariance: bool,
+});
 
 impl Default for KalmanConfig {
     fn default() -> Self {

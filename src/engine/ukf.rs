@@ -191,6 +191,7 @@ impl Default for CholeskyRepair {
 /// The UKF's numerical policy.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct UkfConfig {
     /// Sigma-point rule.
     pub sigma_points: SigmaPoints,
@@ -202,6 +203,15 @@ pub struct UkfConfig {
     /// [`CovarianceUpdate::Standard`] as `P̄ − K S Kᵀ`.
     pub kalman: KalmanConfig,
 }
+
+with_setters!(UkfConfig {
+    /// The same policy with [`UkfConfig::sigma_points`] set.
+    with_sigma_points => sigma_points: SigmaPoints,
+    /// The same policy with [`UkfConfig::repair`] set.
+    with_repair => repair: CholeskyRepair,
+    /// The same policy with [`UkfConfig::kalman`] set.
+    with_kalman => kalman: KalmanConfig,
+});
 
 /// The unscented Kalman filter on the model's state space `Sp` (`N` ambient, `D` tangent).
 ///

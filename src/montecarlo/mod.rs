@@ -62,6 +62,7 @@ pub use progress::ProgressObserver;
 /// ```
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct MonteCarlo {
     /// Number of runs.
     pub runs: usize,

@@ -134,7 +134,8 @@ pub enum OutOfSpan {
 
 /// The runner's options.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct RunConfig {
     /// Which estimates to keep.
     pub recording: Recording,
@@ -146,6 +147,17 @@ pub struct RunConfig {
     /// Stop at this time (a grid time, within the tolerance) instead of the grid's end.
     pub until: Option<f64>,
 }
+
+with_setters!(RunConfig {
+    /// The same configuration with [`RunConfig::recording`] set.
+    with_recording => recording: Recording,
+    /// The same configuration with [`RunConfig::out_of_span`] set.
+    with_out_of_span => out_of_span: OutOfSpan,
+    /// The same configuration with [`RunConfig::time_tolerance`] set.
+    with_time_tolerance => time_tolerance: f64,
+    /// The same configuration with [`RunConfig::until`] set.
+    with_until => until: Option<f64>,
+});
 
 impl Default for RunConfig {
     fn default() -> Self {

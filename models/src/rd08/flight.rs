@@ -90,12 +90,12 @@ where
         fixes.iter().map(gps_vector).collect(),
     )
     .map_err(RunError::<NX, NE>::from)?;
-    let config = RunConfig {
-        recording,
-        until: Some(last_imu_time(imu, t_end, TIME_TOLERANCE).unwrap_or(from)),
-        time_tolerance: TIME_TOLERANCE,
-        ..RunConfig::default()
-    };
+    let config = RunConfig::default()
+        .with_recording(recording)
+        .with_until(Some(
+            last_imu_time(imu, t_end, TIME_TOLERANCE).unwrap_or(from),
+        ))
+        .with_time_tolerance(TIME_TOLERANCE);
     let mut streams: Vec<&mut dyn MeasurementSource<F, NX, NE, NU>> = vec![&mut gps];
     let mut timing = Timing::default();
     // Per-step timing only where steps are recorded: with the final estimate alone the

@@ -391,12 +391,10 @@ pub fn align<F: Filter<NX, NE, NU>>(
     if pad.zero_rate {
         streams.push(&mut zaru);
     }
-    let config = RunConfig {
-        recording: Recording::Final,
-        until: Some(until),
-        time_tolerance: TOL,
-        ..RunConfig::default()
-    };
+    let config = RunConfig::default()
+        .with_recording(Recording::Final)
+        .with_until(Some(until))
+        .with_time_tolerance(TOL);
     let record = run(filter, &inputs, &mut streams, &config, &mut ())?;
     let zupt_epochs = zupt.innovations().len();
     Ok(PadReport {
