@@ -1129,6 +1129,20 @@ const RUN: [&str; 7] = [
     "run", "--imu", "imu.csv", "--gps", "gps.csv", "--out", "out",
 ];
 
+/// `compare` on the fixture's logs and truth, without figures.
+const COMPARE: [&str; 10] = [
+    "compare",
+    "--no-plots",
+    "--imu",
+    "imu.csv",
+    "--gps",
+    "gps.csv",
+    "--truth",
+    "truth.csv",
+    "--out",
+    "out",
+];
+
 fn with(base: &[&'static str], extra: &[&'static str]) -> Vec<&'static str> {
     base.iter().chain(extra).copied().collect()
 }
@@ -1815,18 +1829,7 @@ fn compare_counts_the_imu_samples_it_did_not_use() {
         assert_eq!(t.rows.len(), rows);
         case.write(kind.file(), t.text());
     }
-    let out = case.run(&[
-        "compare",
-        "--no-plots",
-        "--imu",
-        "imu.csv",
-        "--gps",
-        "gps.csv",
-        "--truth",
-        "truth.csv",
-        "--out",
-        "out",
-    ]);
+    let out = case.run(&COMPARE);
     assert_ok(&out);
     // 601 samples at 0, 0.01, …, 6 s: 300 after t = 3 s, 300 steps between the 301 used.
     assert!(
