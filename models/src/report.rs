@@ -8,7 +8,7 @@ use nalgebra::SVector;
 use crate::earth::radii;
 use crate::ins::{quaternion, NX};
 use crate::io::{write_estimates, write_innovations, write_text, IoError};
-use crate::plots::{stacked_plot, Panel, PlotError, Series};
+use crate::plots::{stacked_plot_with_note, Panel, PlotError, Series, NEUTRAL_COLOR, TRUTH_COLOR};
 use crate::rd08::metrics::{state_error, RunMetrics, StateError};
 use crate::rd08::{Estimate, FilterRun, NamedRun, Rd08Case, UNAIDED_LABEL};
 use crate::rocket::TruthSample;
@@ -268,7 +268,8 @@ fn line(points: impl Iterator<Item = (f64, f64)>) -> Vec<(f64, f64)> {
     points.collect()
 }
 
-/// `±3σ` dashed envelopes of tangent state `k` of `run`, scaled by `scale(estimate)`.
+/// `±3σ` dashed envelopes of tangent state `k` of `run`, scaled by `scale(estimate)`,
+/// in `color`; unlabelled, as the figure's legend note names every envelope at once.
 fn envelope(
     run: &PlotRun,
     k: usize,
@@ -277,18 +278,27 @@ fn envelope(
 ) -> [Series; 2] {
     let sd = |e: &Estimate| 3.0 * e.p[(k, k)].max(0.0).sqrt() * scale(e);
     [
-        Series::dashed(
-            format!("{} +3σ", run.label),
-            line(run.estimates.iter().map(|e| (e.t, sd(e)))),
-            color,
-        ),
-        Series::dashed(
-            format!("{} −3σ", run.label),
-            line(run.estimates.iter().map(|e| (e.t, -sd(e)))),
-            color,
-        ),
+        Series::dashed("", line(run.estimates.iter().map(|e| (e.t, sd(e)))), color),
+        Series::dashed("", line(run.estimates.iter().map(|e| (e.t, -sd(e)))), color),
     ]
 }
+
+/// The palette index of `runs[j]`: the aided runs take the palette's colours in order and
+/// the unaided INS the neutral grey, so that a run keeps its colour in every figure,
+/// whichever runs a figure leaves out.
+fn run_color(runs: &[PlotRun], j: usize) -> usize {
+    if runs[j].label == UNAIDED_LABEL {
+        NEUTRAL_COLOR
+    } else {
+        runs[..j]
+            .iter()
+            .filter(|r| r.label != UNAIDED_LABEL)
+            .count()
+    }
+}
+
+/// The legend note of a figure whose dashed lines are each run's ±3σ.
+const ENVELOPE_NOTE: &str = "dashed: ±3σ, in the run's colour";
 
 /// Writes figures 3–10 of the paper (and an attitude-error figure) into `dir`, returning
 /// the files written. `runs[0]` should be the GPS-aided run: its biases and ±3σ are drawn.
@@ -298,13 +308,17 @@ pub fn write_figures(
     runs: &[PlotRun],
 ) -> Result<Vec<PathBuf>, PlotError> {
     let mut files = Vec::new();
-    let mut save = |name: &str, title: &str, panels: Vec<Panel>| -> Result<(), PlotError> {
+    let mut save = |name: &str,
+                    title: &str,
+                    note: Option<&str>,
+                    panels: Vec<Panel>|
+     -> Result<(), PlotError> {
         debug_assert!(
             FIGURE_FILES.contains(&name),
             "{name} is not in FIGURE_FILES"
         );
         let path = dir.join(name);
-        stacked_plot(&path, title, "t (s)", &panels)?;
+        stacked_plot_with_note(&path, title, "t (s)", &panels, note)?;
         files.push(path);
         Ok(())
     };
@@ -320,25 +334,26 @@ pub fn write_figures(
     save(
         "fig03_trajectory.png",
         "Fig. 3 — trajectory (truth)",
+        None,
         vec![
             panel(
                 "height above pad (m)",
-                vec![Series::solid("h − h₀", truth_line(&|s| s.h - pad), 0)],
+                vec![Series::solid("", truth_line(&|s| s.h - pad), TRUTH_COLOR)],
             ),
             panel(
                 "north (m)",
                 vec![Series::solid(
-                    "north",
+                    "",
                     truth_line(&|s| (s.lat - lat0) * (rm + s.h)),
-                    1,
+                    TRUTH_COLOR,
                 )],
             ),
             panel(
                 "east (m)",
                 vec![Series::solid(
-                    "east",
+                    "",
                     truth_line(&|s| (s.lon - lon0) * (rn + s.h) * lat0.cos()),
-                    2,
+                    TRUTH_COLOR,
                 )],
             ),
         ],
@@ -346,13 +361,18 @@ pub fn write_figures(
     save(
         "fig04_body_rates.png",
         "Fig. 4 — body rates ω_nb (truth)",
+        None,
         ["p (rad/s)", "q (rad/s)", "r (rad/s)"]
             .iter()
             .enumerate()
             .map(|(k, y)| {
                 panel(
                     y,
-                    vec![Series::solid(*y, truth_line(&|s| s.omega_nb[k]), k)],
+                    vec![Series::solid(
+                        "",
+                        truth_line(&|s| s.omega_nb[k]),
+                        TRUTH_COLOR,
+                    )],
                 )
             })
             .collect(),
@@ -360,18 +380,24 @@ pub fn write_figures(
     save(
         "fig05_angle_of_attack.png",
         "Fig. 5 — angle of attack and Mach (truth)",
+        None,
         vec![
             panel(
                 "α (deg)",
-                vec![Series::solid("α", truth_line(&|s| s.alpha.to_degrees()), 0)],
+                vec![Series::solid(
+                    "",
+                    truth_line(&|s| s.alpha.to_degrees()),
+                    TRUTH_COLOR,
+                )],
             ),
             panel(
                 "Mach",
-                vec![Series::solid("Mach", truth_line(&|s| s.mach), 1)],
+                vec![Series::solid("", truth_line(&|s| s.mach), TRUTH_COLOR)],
             ),
         ],
     )?;
     if let Some(main) = runs.first() {
+        let color = run_color(runs, 0);
         for (name, title, at, tangent_at, unit, scale) in [
             (
                 "fig06_gyro_bias.png",
@@ -415,22 +441,22 @@ pub fn write_figures(
                     panel(
                         &format!("{} ({unit})", ["x", "y", "z"][k]),
                         vec![
-                            Series::solid(main.label, est, 0),
-                            Series::solid("truth", tru, 1),
-                            Series::dashed("±3σ", up, 7),
-                            Series::dashed("", dn, 7),
+                            Series::solid(main.label, est, color),
+                            Series::solid("truth", tru, TRUTH_COLOR),
+                            Series::dashed("", up, color),
+                            Series::dashed("", dn, color),
                         ],
                     )
                 })
                 .collect();
-            save(name, title, panels)?;
+            save(name, title, Some("dashed: estimate ±3σ"), panels)?;
         }
     }
     let errors: Vec<Vec<StateError>> = runs.iter().map(|r| r.errors()).collect();
     // How a tangent σ converts to the plot's unit.
     type Scale<'a> = &'a dyn Fn(&Estimate, usize) -> f64;
     // An error figure of the runs `which`, with the ±3σ envelope of the first of them
-    // (`every_envelope = false`) or of each, in its own colour.
+    // (`every_envelope = false`) or of each, in the colour of its run.
     let error_figure = |which: &[usize],
                         every_envelope: bool,
                         names: [&str; 3],
@@ -441,9 +467,9 @@ pub fn write_figures(
                 let mut series = Vec::new();
                 for (n, &j) in which.iter().enumerate() {
                     let err = line(errors[j].iter().map(|e| (e.t, pick(e)[k])));
-                    series.push(Series::solid(runs[j].label, err, j));
+                    let color = run_color(runs, j);
+                    series.push(Series::solid(runs[j].label, err, color));
                     if every_envelope || n == 0 {
-                        let color = if every_envelope { j } else { 7 };
                         series.extend(envelope(&runs[j], at + k, |e| scale(e, k), color));
                     }
                 }
@@ -500,15 +526,18 @@ pub fn write_figures(
             &pick_attitude,
         ),
     ] {
+        let first_envelope = runs.first().map(|r| format!("dashed: ±3σ of {}", r.label));
         save(
             paper,
             title,
+            first_envelope.as_deref(),
             error_figure(&all, false, names, pick, (at, scale)),
         )?;
         if aided.len() > 1 {
             save(
                 engines,
                 &format!("Engines — {what} error and ±3σ"),
+                Some(ENVELOPE_NOTE),
                 error_figure(&aided, true, names, pick, (at, scale)),
             )?;
         }
@@ -529,6 +558,7 @@ pub fn write_figures(
     save(
         "fig10_quaternion_error.png",
         "Fig. 10 — quaternion error (estimate − truth)",
+        None,
         (0..4)
             .map(|k| {
                 panel(
@@ -537,7 +567,8 @@ pub fn write_figures(
                         .zip(&q_errors)
                         .enumerate()
                         .map(|(j, (r, qs))| {
-                            Series::solid(r.label, line(qs.iter().map(|q| (q[0], q[k + 1]))), j)
+                            let q = line(qs.iter().map(|q| (q[0], q[k + 1])));
+                            Series::solid(r.label, q, run_color(runs, j))
                         })
                         .collect(),
                 )
