@@ -182,10 +182,13 @@ fn dispatched_model_passes_are_the_same_bits() {
     use fusekit::scalar::lift;
     use fusekit::{Continuous, Dual, Propagator};
     let wide = pulp::Arch::new();
+    // Without AVX2 the dispatched path is the scalar one, and the comparison would be of a
+    // path with itself: a pass there would claim what was not checked.
     #[cfg(target_arch = "x86_64")]
-    if !std::arch::is_x86_feature_detected!("avx2") {
-        eprintln!("no AVX2 here: the comparison is of the scalar path with itself");
-    }
+    assert!(
+        std::arch::is_x86_feature_detected!("avx2"),
+        "this CPU has no AVX2: there is no second path to compare with the scalar one"
+    );
     let propagator = Continuous::new(Ins);
     for (x, u, _) in samples() {
         let dual = |arch: pulp::Arch| {

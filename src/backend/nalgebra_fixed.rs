@@ -450,6 +450,12 @@ mod tests {
             );
             (out, outer, factor.expect("positive definite"))
         };
+        // Without AVX2 the dispatched path is the scalar one: nothing would be compared.
+        #[cfg(target_arch = "x86_64")]
+        assert!(
+            std::arch::is_x86_feature_detected!("avx2"),
+            "this CPU has no AVX2: there is no second path to compare with the scalar one"
+        );
         let (scalar, wide) = (run(pulp::Arch::Scalar), run(pulp::Arch::new()));
         let outer: SMatrix<f64, 16, 16> = points
             .iter()

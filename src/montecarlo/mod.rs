@@ -1110,7 +1110,9 @@ mod tests {
         let series = campaign.into_outputs().unwrap();
         let a = Anees::new(&series, dof, 0.95).unwrap();
         assert!(a.fraction_inside > 0.9, "{}", a.fraction_inside);
-        assert!((a.time_average - 3.0).abs() < 0.05, "{}", a.time_average);
+        // The time average is the mean of 50 × 200 χ²₃ samples: σ = √(2·3 / 10 000) ≈ 0.0245,
+        // so 0.1 is 4σ (one seed in ≈ 16 000 would fail), and an error of 1.5× (4.5) fails.
+        assert!((a.time_average - 3.0).abs() < 0.1, "{}", a.time_average);
         let pooled = PooledAnis::new(&series, dof, 0.95).unwrap();
         assert!(pooled.inside, "{pooled:?}");
 

@@ -17,38 +17,6 @@ fn rocket() -> Rocket {
 }
 
 #[test]
-fn print_summary() {
-    let t0 = std::time::Instant::now();
-    let tr = simulate_rd08().unwrap();
-    let wall = t0.elapsed();
-    let apo = tr.apogee().unwrap();
-    let bo = tr.burnout().unwrap();
-    let ex = tr.rail_exit().unwrap();
-    let qmin = tr.min_pitch_rate().unwrap();
-    let last = tr.samples.last().unwrap();
-    println!(
-        "apogee {:.1} m above pad at {:.2} s; burnout t={:.2} |v|={:.1} m/s M={:.3}; \
-         rail exit t={:.2} |v|={:.1} m/s; max|q|={:.3} (min q {:.3} at {:.2} s); \
-         max|p|={:.2e} max|r|={:.2e}; last t={:.2} h-pad={:.1}; wall {:?}",
-        apo.height_above_pad,
-        apo.t,
-        bo.t,
-        bo.v_ned.norm(),
-        bo.mach,
-        ex.t,
-        ex.v_ned.norm(),
-        tr.max_abs_pitch_rate(),
-        qmin.omega_nb[1],
-        qmin.t,
-        tr.max_abs_roll_rate(),
-        tr.max_abs_rate(2),
-        last.t,
-        last.h - tr.pad_height().unwrap(),
-        wall
-    );
-}
-
-#[test]
 fn quat_ned_to_ecef_matches_the_dcm() {
     for (lat, lon) in [(-0.405, -0.8), (0.0, 0.0), (1.2, 2.5)] {
         let c = quat_to_dcm(&quat_ned_to_ecef(lat, lon));
