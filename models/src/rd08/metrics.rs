@@ -197,3 +197,144 @@ pub fn run_metrics(
         time_per_update_s: run.update_time_s / run.innovations.len().max(1) as f64,
     }
 }
+
+/// The metrics against values worked out by hand on a few made-up estimates.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fusekit::Innovation;
+    use nalgebra::{Matrix3, SMatrix};
+
+    /// A true state at rest on the equator at 100 m, level, with the given biases.
+    fn truth(gyro_bias: [f64; 3]) -> SVector<f64, NX> {
+        let mut x = SVector::<f64, NX>::zeros();
+        x[POS + 2] = 100.0;
+        x[6] = 1.0;
+        for k in 0..3 {
+            x[GYRO_BIAS + k] = gyro_bias[k];
+        }
+        x
+    }
+
+    fn estimate(t: f64, x: SVector<f64, NX>, sigma2: f64) -> Estimate {
+        Estimate {
+            t,
+            x,
+            p: SMatrix::<f64, NE, NE>::identity() * sigma2,
+        }
+    }
+
+    fn innovation(nis: f64, accepted: bool) -> Innovation<3> {
+        Innovation {
+            t: 0.0,
+            residual: Vector3::zeros(),
+            covariance: Matrix3::identity(),
+            nis,
+            accepted,
+        }
+    }
+
+    /// Velocity errors (3, 0, 0) then (−4, 0, 0) m/s: RMS √((9 + 16)/2) = √12.5, final −4;
+    /// the height 2 m too high: down −2 m; a 10° yaw error: attitude (0, 0, 10)°.
+    #[test]
+    fn rms_and_final_errors_by_hand() {
+        let x0 = truth([0.0; 3]);
+        let mut a = x0;
+        a[VEL] = 3.0;
+        let mut b = x0;
+        b[VEL] = -4.0;
+        b[POS + 2] = 102.0;
+        let half = 5f64.to_radians();
+        b[6] = half.cos();
+        b[9] = half.sin();
+        let run = FilterRun {
+            estimates: vec![estimate(0.0, a, 1.0), estimate(1.0, b, 1.0)],
+            ..FilterRun::default()
+        };
+        let m = run_metrics(&run, &[x0, x0], [1.0; 6]);
+        assert!((m.velocity.rms[0] - 12.5f64.sqrt()).abs() < 1e-12);
+        assert_eq!(m.velocity.last, Vector3::new(-4.0, 0.0, 0.0));
+        assert!(
+            (m.position.last[2] + 2.0).abs() < 1e-12,
+            "{}",
+            m.position.last
+        );
+        assert!((m.position.rms[2] - 2f64.sqrt()).abs() < 1e-12);
+        assert!((m.attitude_deg.last - Vector3::new(0.0, 0.0, 10.0)).norm() < 1e-9);
+        assert!((m.velocity.rms_norm() - 12.5f64.sqrt()).abs() < 1e-12);
+    }
+
+    /// True gyro bias 1 rad/s on every axis, band 0.25. x: errors 1, 0.5, 0.2, 0.1 — last
+    /// outside at t = 1, settled at t = 2; y: always 0.1, settled from the start (t = 0);
+    /// z: outside at the last sample, never settled.
+    #[test]
+    fn bias_settling_times_by_hand() {
+        let x0 = truth([1.0; 3]);
+        let errors = [
+            [1.0, 0.1, 0.1],
+            [0.5, 0.1, 0.1],
+            [0.2, 0.1, 0.1],
+            [0.1, 0.1, 0.3],
+        ];
+        let estimates = errors
+            .iter()
+            .enumerate()
+            .map(|(k, e)| {
+                let mut x = x0;
+                for (axis, v) in e.iter().enumerate() {
+                    x[GYRO_BIAS + axis] += v;
+                }
+                estimate(k as f64, x, 1.0)
+            })
+            .collect();
+        let run = FilterRun {
+            estimates,
+            ..FilterRun::default()
+        };
+        let m = run_metrics(&run, &[x0; 4], [1.0; 6]);
+        assert_eq!(m.bias_convergence_s[..3], [Some(2.0), Some(0.0), None]);
+        // The accelerometer biases are exact from the start.
+        assert_eq!(m.bias_convergence_s[3..], [Some(0.0); 3]);
+    }
+
+    /// P = 4 I. A velocity error of (2, 0, 0) gives NEES 4/4 = 1 in full and in the
+    /// velocity block, a zero error 0: mean NEES 0.5, velocity block 0.5, the others 0, no
+    /// step inside χ²(15)'s 95 % interval [6.26, 27.49]. NIS: mean of the accepted 2 and 4.
+    #[test]
+    fn nees_and_nis_by_hand() {
+        let x0 = truth([0.0; 3]);
+        let mut a = x0;
+        a[VEL] = 2.0;
+        let run = FilterRun {
+            estimates: vec![estimate(0.0, a, 4.0), estimate(1.0, x0, 4.0)],
+            innovations: vec![
+                innovation(2.0, true),
+                innovation(50.0, false),
+                innovation(4.0, true),
+            ],
+            ..FilterRun::default()
+        };
+        let m = run_metrics(&run, &[x0, x0], [1.0; 6]);
+        assert!(
+            (m.nees[0] - 1.0).abs() < 1e-12 && m.nees[1] == 0.0,
+            "{:?}",
+            m.nees
+        );
+        assert!((m.mean_nees - 0.5).abs() < 1e-12);
+        assert!((m.block_nees[0] - 0.5).abs() < 1e-12);
+        assert!(
+            m.block_nees[1..].iter().all(|&b| b.abs() < 1e-12),
+            "{:?}",
+            m.block_nees
+        );
+        assert_eq!(m.nees_in_bounds, 0.0);
+        assert_eq!(m.mean_nis, Some(3.0));
+        assert_eq!(m.rejected, 1);
+        // The mean of two χ²₃ values is χ²₆ / 2: tables give 1.2373 / 2 and 14.4494 / 2.
+        let (lo, hi) = m.nis_bounds.unwrap();
+        assert!(
+            (lo - 0.61867).abs() < 1e-4 && (hi - 7.2247).abs() < 1e-4,
+            "({lo}, {hi})"
+        );
+    }
+}
