@@ -323,3 +323,121 @@ pub fn campaign_table(report: &CampaignReport) -> String {
     }
     out
 }
+
+/// [`reduce_row`] against values worked out by hand for three made-up runs.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rd08::metrics::BlockSummary;
+    use nalgebra::Vector3;
+
+    fn block(rms_norm: f64) -> BlockSummary {
+        BlockSummary {
+            rms: Vector3::new(rms_norm, 0.0, 0.0),
+            last: Vector3::zeros(),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn sample(
+        velocity: f64,
+        position: f64,
+        settled: [Option<f64>; 3],
+        nees: [f64; 2],
+        block_nees: f64,
+        nis: &[f64],
+        rejected: usize,
+        step_s: f64,
+    ) -> RowSample {
+        let metrics = RunMetrics {
+            velocity: block(velocity),
+            position: block(position),
+            attitude_deg: block(0.0),
+            gyro_bias: block(0.0),
+            accel_bias: block(0.0),
+            bias_convergence_s: [settled[0], settled[1], settled[2], None, None, None],
+            mean_nees: 0.0,
+            nees: nees.to_vec(),
+            block_nees: [block_nees; 5],
+            nees_in_bounds: 0.0,
+            mean_nis: None,
+            nis_bounds: None,
+            rejected,
+            wall_time_s: 0.0,
+            time_per_step_s: step_s,
+            time_per_update_s: 0.0,
+        };
+        RowSample {
+            label: "EKF + GPS".into(),
+            metrics,
+            nis: nis.to_vec(),
+        }
+    }
+
+    #[test]
+    fn a_row_reduced_by_hand() {
+        let samples = [
+            sample(
+                1.0,
+                3.0,
+                [Some(10.0), None, Some(5.0)],
+                [10.0, 20.0],
+                3.0,
+                &[2.0, 4.0],
+                1,
+                1e-6,
+            ),
+            sample(
+                2.0,
+                4.0,
+                [None, None, Some(7.0)],
+                [20.0, 20.0],
+                6.0,
+                &[3.0],
+                2,
+                3e-6,
+            ),
+            sample(
+                2.0,
+                0.0,
+                [Some(30.0), Some(1.0), Some(9.0)],
+                [30.0, 20.0],
+                9.0,
+                &[],
+                0,
+                2e-6,
+            ),
+        ];
+        let row = reduce_row(&samples.iter().collect::<Vec<_>>()).unwrap();
+        assert_eq!((row.label.as_str(), row.runs), ("EKF + GPS", 3));
+        // RMS over runs of each run's RMS norm: √((1 + 4 + 4) / 3), √((9 + 16 + 0) / 3).
+        assert!((row.velocity_rms - 3f64.sqrt()).abs() < 1e-12);
+        assert!((row.position_rms - (25.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!(row.attitude_rms_deg, 0.0);
+        // Medians with "never" sorting last: {10, 30, ∞} → 30; {1, ∞, ∞} → never; {5, 7, 9} → 7.
+        assert_eq!(
+            row.bias_settled_median_s[..3],
+            [Some(30.0), None, Some(7.0)]
+        );
+        assert_eq!(row.bias_settled_median_s[3..], [None; 3]);
+        // ANEES per step: (10 + 20 + 30) / 3 = 20 and 20; time average 20.
+        assert!((row.anees - 20.0).abs() < 1e-12);
+        assert_eq!(
+            row.anees_inside, 1.0,
+            "20 lies in one step's bounds for 3 runs"
+        );
+        assert_eq!(row.nees_non_finite, 0);
+        assert!(row.block_anees.iter().all(|&b| (b - 6.0).abs() < 1e-12));
+        // Pooled over every accepted update: (2 + 4 + 3) / 3.
+        assert!((row.anis.unwrap() - 3.0).abs() < 1e-12);
+        assert_eq!(row.rejected, 3);
+        assert_eq!(row.time_per_step_s, 2e-6);
+    }
+
+    #[test]
+    fn the_median_of_even_odd_and_no_values() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert!(median(&mut []).is_nan());
+    }
+}
