@@ -662,12 +662,13 @@ fn zero_step_predict_changes_nothing() {
 }
 
 /// The plain RTS smoother over a textbook run: `G = P_f Fᵀ P_p⁻¹`,
-/// `x_s = x_f + G (x_s⁺ − x_p)`, `P_s = P_f + G (P_s⁺ − P_p) Gᵀ`.
+/// `x_s = x_f + G (x_s⁺ − x_p)`, `P_s = P_f + G (P_s⁺ − P_p) Gᵀ`; each step with the
+/// filtered covariance `P_f` it started from.
 fn textbook_rts(
     kind: Kind,
     noise: Noise,
     events: &[Event],
-) -> Vec<(f64, Vector4<f64>, Matrix4<f64>)> {
+) -> Vec<(f64, Vector4<f64>, Matrix4<f64>, Matrix4<f64>)> {
     let mut tb = Textbook {
         kind,
         noise,
@@ -691,11 +692,16 @@ fn textbook_rts(
             }
         }
     }
-    let mut out = vec![(tb.t, tb.x, tb.p)];
+    let mut out = vec![(tb.t, tb.x, tb.p, tb.p)];
     for (t0, xf, pf, f, xp, pp) in steps.into_iter().rev() {
-        let (_, xs, ps) = *out.last().unwrap();
+        let (_, xs, ps, _) = *out.last().unwrap();
         let g = pf * f.transpose() * pp.try_inverse().unwrap();
-        out.push((t0, xf + g * (xs - xp), pf + g * (ps - pp) * g.transpose()));
+        out.push((
+            t0,
+            xf + g * (xs - xp),
+            pf + g * (ps - pp) * g.transpose(),
+            pf,
+        ));
     }
     out.reverse();
     out
@@ -737,13 +743,35 @@ fn smoothers_equal_the_textbook_rts() {
         ("UKF", ukf.smooth().unwrap()),
     ] {
         assert_eq!(got.len(), want.len(), "{name}");
-        for (i, (g, (t, x, p))) in got.iter().zip(&want).enumerate() {
+        for (i, (g, (t, x, p, pf))) in got.iter().zip(&want).enumerate() {
             assert!((g.t - t).abs() < 1e-12, "{name} step {i}: t {} vs {t}", g.t);
             assert_close(&format!("{name} smoothed x"), i, &g.x, x, 1e-9);
             assert_close(&format!("{name} smoothed P"), i, &g.p, p, 1e-9);
+            // Smoothing never loses information: P_f − P_s = G (P_p − P_s⁺) Gᵀ ⪰ 0, so
+            // every diagonal entry of P_s is at most P_f's, and the difference has no
+            // negative eigenvalue — to 1e-9 relative, the engines' agreement with the
+            // textbook (at the last step P_s = P_f).
+            let gain = pf - g.p;
+            for k in 0..4 {
+                assert!(
+                    gain[(k, k)] >= -1e-9 * pf[(k, k)],
+                    "{name} step {i}: P_s[{k}{k}] = {} above P_f's {}",
+                    g.p[(k, k)],
+                    pf[(k, k)]
+                );
+            }
+            let lowest = gain.symmetric_eigenvalues().min();
+            assert!(
+                lowest >= -1e-12 * pf.norm(),
+                "{name} step {i}: λ_min(P_f − P_s) = {lowest:e}"
+            );
         }
-        // Smoothing never loses information: P_s ≤ P_f on the diagonal.
-        assert!(got[0].p[(0, 0)] < p0()[(0, 0)]);
+        // The prior at the start is improved upon in every direction.
+        let start = p0() - got[0].p;
+        assert!(
+            start.symmetric_eigenvalues().min() > 0.0,
+            "{name}: P_s(0) not below P₀"
+        );
     }
     // A filter that recorded nothing cannot smooth.
     let quiet = Kalman::ekf(

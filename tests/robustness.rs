@@ -406,9 +406,10 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
             )
             .unwrap();
             fused += run.innovations.len();
-            // Symmetric by construction (every engine symmetrises); positive definite and
-            // bounded is what can fail.
+            // Symmetric (every engine symmetrises, so exactly: Cholesky reads one triangle
+            // only, and would not see an asymmetry), positive definite and bounded.
             let p: SMatrix<f64, NE, NE> = filter.covariance();
+            assert_eq!(p, p.transpose(), "P not symmetric at t = {}", filter.time());
             assert!(p.cholesky().is_some(), "P not SPD at t = {}", filter.time());
             let sd_h = p[(5, 5)].sqrt();
             assert!(sd_h < 10.0, "σ_h = {sd_h} m at t = {}", filter.time());
