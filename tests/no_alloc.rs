@@ -83,23 +83,30 @@ fn fly<F: Filter<NX, NE, NU>>(filter: &mut F, case: &Rd08Case, gps: &Gps) {
     }
 }
 
-/// `filter` on `backend`: one predict and one update size its scratch (the UKF's
-/// per-measurement buffers, faer's pooled workspaces); then
-/// the allocations of 1 s of flight.
-fn count_on<B: Backend>(filter: InsEngine, backend: B, case: &Rd08Case, gps: &Gps) -> u64 {
+/// The allocations of 1 s of flight of `filter` on `backend`; with `warm`, after one
+/// predict and one update have sized its scratch (faer's pooled workspaces).
+fn count_on<B: Backend>(
+    filter: InsEngine,
+    backend: B,
+    case: &Rd08Case,
+    gps: &Gps,
+    warm: bool,
+) -> u64 {
     match filter {
-        Engine::Ekf(f) => warmed_count(f.with_backend(backend), case, gps),
-        Engine::Eskf(f) => warmed_count(f.with_backend(backend), case, gps),
-        Engine::Ukf(f) => warmed_count(f.with_backend(backend), case, gps),
+        Engine::Ekf(f) => count(f.with_backend(backend), case, gps, warm),
+        Engine::Eskf(f) => count(f.with_backend(backend), case, gps, warm),
+        Engine::Ukf(f) => count(f.with_backend(backend), case, gps, warm),
     }
 }
 
-fn warmed_count<F: Filter<NX, NE, NU>>(mut f: F, case: &Rd08Case, gps: &Gps) -> u64 {
-    let fix = &case.log.gps[0];
-    f.predict(&imu_input(&case.log.imu[0], &case.log.imu[1]), 0.01)
-        .unwrap();
-    f.update(gps, &SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h))
-        .unwrap();
+fn count<F: Filter<NX, NE, NU>>(mut f: F, case: &Rd08Case, gps: &Gps, warm: bool) -> u64 {
+    if warm {
+        let fix = &case.log.gps[0];
+        f.predict(&imu_input(&case.log.imu[0], &case.log.imu[1]), 0.01)
+            .unwrap();
+        f.update(gps, &SVector::<f64, NZ>::new(fix.lat, fix.lon, fix.h))
+            .unwrap();
+    }
     allocations(|| fly(&mut f, case, gps))
 }
 
@@ -134,11 +141,20 @@ fn filter_steps_allocate_nothing_on_the_fixed_and_faer_backends() {
         for (backend, n) in [
             (
                 "nalgebra-fixed",
-                count_on(filter.clone(), NalgebraFixed, &case, &gps),
+                // The Kalman engines from the very first step (nothing to size on the stack
+                // backend); the UKF once its first update has sized its per-measurement
+                // buffers (5 allocations otherwise).
+                count_on(
+                    filter.clone(),
+                    NalgebraFixed,
+                    &case,
+                    &gps,
+                    engine == EngineKind::Ukf,
+                ),
             ),
             (
                 "faer",
-                count_on(filter.clone(), Faer::default(), &case, &gps),
+                count_on(filter.clone(), Faer::default(), &case, &gps, true),
             ),
         ] {
             assert_eq!(
