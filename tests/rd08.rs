@@ -131,6 +131,36 @@ fn literal_and_consistent_q_both_run_and_differ() {
         literal.mean_nees,
         consistent.mean_nees
     );
+
+    // With GPS (docs/rd08.md, erratum 3): the estimates stay within 1 % of each other —
+    // the fixes pin them whatever Q says — while the literal Q's larger P brings the NEES
+    // down by a factor of more than 2 (seed 1: 25.2 against 82.3).
+    let (_, literal) = scenario.run(&case, true).unwrap();
+    scenario.q_variant = fusekit_models::rd08::QVariant::Consistent;
+    let (_, consistent) = scenario.run(&case, true).unwrap();
+    for (what, a, b) in [
+        (
+            "position",
+            literal.position.rms_norm(),
+            consistent.position.rms_norm(),
+        ),
+        (
+            "velocity",
+            literal.velocity.rms_norm(),
+            consistent.velocity.rms_norm(),
+        ),
+    ] {
+        assert!(
+            (a / b - 1.0).abs() < 0.01,
+            "{what} RMS: literal {a}, consistent {b}"
+        );
+    }
+    assert!(
+        literal.mean_nees < consistent.mean_nees / 2.0,
+        "with GPS: NEES {} (literal) vs {} (consistent)",
+        literal.mean_nees,
+        consistent.mean_nees
+    );
 }
 
 #[test]
