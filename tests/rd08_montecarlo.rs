@@ -11,8 +11,9 @@
 //!   instantaneously and held over each step, whose error during the thrust transients Q
 //!   does not model (see docs/rd08.md).
 //!
-//! What the tests assert (each can fail): no run fails; smoothing never increases an RMS
-//! (it does over 100 cold-start runs for the additive EKF's RTS: docs/rd08.md says why);
+//! What the tests assert (each can fail): no run fails; the error-state and unscented
+//! smoothers never increase an RMS, and the additive EKF's RTS not after the pad (from the
+//! cold start it can: docs/rd08.md says why);
 //! the pad lowers every engine's ANEES and at least halves its velocity and attitude
 //! errors; the cold start's blocks are near consistent while the whole state is not and
 //! most of its steps are outside their bounds; the ANIS stays within 10 % of 3.
@@ -90,10 +91,17 @@ fn pairs() -> [(&'static str, &'static str); 3] {
     ]
 }
 
+/// The error-state and unscented smoothers never increase an RMS, from either start; the
+/// additive EKF's RTS only after the pad: from the cold start its first-order correction
+/// in the ambient chart can walk off in runs with tens of degrees of attitude error
+/// (docs/rd08.md), so a pass over these 20 seeds would claim what other seeds refute.
 #[test]
 fn smoothed_rms_is_at_most_the_filtered_rms() {
-    for report in [cold(), aligned()] {
+    for (start, report) in [("cold", cold()), ("pad", aligned())] {
         for (f, s) in pairs() {
+            if start == "cold" && f == "EKF + GPS" {
+                continue;
+            }
             let (f, s) = (row(report, f), row(report, s));
             for (what, fv, sv) in [
                 ("position", f.position_rms, s.position_rms),
