@@ -661,6 +661,9 @@ fn zero_step_predict_changes_nothing() {
     assert_eq!(f.time(), 1.5);
 }
 
+/// One smoothed step of the textbook: time, `x_s`, `P_s`, and the filtered `P_f`.
+type SmoothedStep = (f64, Vector4<f64>, Matrix4<f64>, Matrix4<f64>);
+
 /// The plain RTS smoother over a textbook run: `G = P_f Fᵀ P_p⁻¹`,
 /// `x_s = x_f + G (x_s⁺ − x_p)`, `P_s = P_f + G (P_s⁺ − P_p) Gᵀ`; each step with the
 /// filtered covariance `P_f` it started from.
@@ -668,7 +671,7 @@ fn textbook_rts(
     kind: Kind,
     noise: Noise,
     events: &[Event],
-) -> Vec<(f64, Vector4<f64>, Matrix4<f64>, Matrix4<f64>)> {
+) -> Vec<SmoothedStep> {
     let mut tb = Textbook {
         kind,
         noise,
