@@ -667,11 +667,7 @@ type SmoothedStep = (f64, Vector4<f64>, Matrix4<f64>, Matrix4<f64>);
 /// The plain RTS smoother over a textbook run: `G = P_f Fᵀ P_p⁻¹`,
 /// `x_s = x_f + G (x_s⁺ − x_p)`, `P_s = P_f + G (P_s⁺ − P_p) Gᵀ`; each step with the
 /// filtered covariance `P_f` it started from.
-fn textbook_rts(
-    kind: Kind,
-    noise: Noise,
-    events: &[Event],
-) -> Vec<SmoothedStep> {
+fn textbook_rts(kind: Kind, noise: Noise, events: &[Event]) -> Vec<SmoothedStep> {
     let mut tb = Textbook {
         kind,
         noise,
