@@ -3,7 +3,7 @@
 
 use fusekit::{
     Discrete, DiscreteProcessModel, Euclidean, Filter, FilterError, Kalman, KalmanConfig,
-    MeasurementModel, ProcessNoise, QuaternionBlock, Scalar,
+    MeasurementModel, ProcessNoise, QuaternionBlock, Scalar, Ukf, UkfConfig,
 };
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 
@@ -110,6 +110,13 @@ fn eskf() -> impl Filter<4, 4, 2> + Clone {
     f
 }
 
+/// The UKF on the same model.
+fn ukf() -> impl Filter<4, 4, 2> + Clone {
+    let mut f = Ukf::new(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0).unwrap();
+    warm_up(&mut f);
+    f
+}
+
 fn warm_up<F: Filter<4, 4, 2>>(f: &mut F) {
     f.predict(&Vector2::new(0.2, -0.1), 0.1).unwrap();
     f.update(&good_sensor(), &Vector2::new(10.3, -4.8)).unwrap();
@@ -141,13 +148,14 @@ macro_rules! unchanged_after {
     }};
 }
 
-/// Runs the same failing operation on the EKF and the ESKF, checks it is unchanged, and
-/// returns both results.
-macro_rules! on_both {
+/// Runs the same failing operation on the EKF, the ESKF and the UKF, checks each is
+/// unchanged (bit for bit), and returns the three results.
+macro_rules! on_every_engine {
     (|$f:ident| $op:expr) => {{
         let a = unchanged_after!(ekf(), |$f| $op);
         let b = unchanged_after!(eskf(), |$f| $op);
-        [a, b]
+        let c = unchanged_after!(ukf(), |$f| $op);
+        [a, b, c]
     }};
 }
 
@@ -157,7 +165,7 @@ macro_rules! on_both {
 
 #[test]
 fn non_finite_input_is_rejected() {
-    for r in on_both!(|f| f.predict(&Vector2::new(f64::NAN, 0.0), 0.1)) {
+    for r in on_every_engine!(|f| f.predict(&Vector2::new(f64::NAN, 0.0), 0.1)) {
         assert_eq!(
             r,
             Err(FilterError::NonFinite {
@@ -166,7 +174,7 @@ fn non_finite_input_is_rejected() {
             })
         );
     }
-    for r in on_both!(|f| f.predict(&Vector2::new(0.0, f64::INFINITY), 0.1)) {
+    for r in on_every_engine!(|f| f.predict(&Vector2::new(0.0, f64::INFINITY), 0.1)) {
         assert_eq!(
             r,
             Err(FilterError::NonFinite {
@@ -176,7 +184,7 @@ fn non_finite_input_is_rejected() {
         );
     }
     // Through predict_to as well.
-    for r in on_both!(|f| f.predict_to(&Vector2::new(f64::NEG_INFINITY, 0.0), 3.0)) {
+    for r in on_every_engine!(|f| f.predict_to(&Vector2::new(f64::NEG_INFINITY, 0.0), 3.0)) {
         assert!(matches!(
             r,
             Err(FilterError::NonFinite {
@@ -195,7 +203,7 @@ fn non_finite_measurement_is_rejected() {
         Vector2::new(f64::NEG_INFINITY, f64::NAN),
     ] {
         let index = z.iter().position(|v| !v.is_finite()).unwrap();
-        for r in on_both!(|f| f.update(&good_sensor(), &z)) {
+        for r in on_every_engine!(|f| f.update(&good_sensor(), &z)) {
             assert_eq!(
                 r,
                 Err(FilterError::NonFinite {
@@ -212,7 +220,7 @@ fn non_finite_noise_or_prediction_is_rejected() {
     let nan_r = Position {
         r: Matrix2::new(1.0, f64::NAN, f64::NAN, 1.0),
     };
-    for r in on_both!(|f| f.update(&nan_r, &Vector2::new(10.0, -5.0))) {
+    for r in on_every_engine!(|f| f.update(&nan_r, &Vector2::new(10.0, -5.0))) {
         assert!(matches!(
             r,
             Err(FilterError::NonFinite {
@@ -221,7 +229,7 @@ fn non_finite_noise_or_prediction_is_rejected() {
             })
         ));
     }
-    for r in on_both!(|f| f.update(&LogOfNegative, &SVector::<f64, 1>::new(0.0))) {
+    for r in on_every_engine!(|f| f.update(&LogOfNegative, &SVector::<f64, 1>::new(0.0))) {
         assert!(matches!(r, Err(FilterError::NonFinite { .. })), "{r:?}");
     }
     // A model whose prediction is finite (≈ 1e300) but unusable: its squared norm overflows.
@@ -246,7 +254,7 @@ fn indefinite_innovation_covariance_is_rejected() {
     let bad = Position {
         r: Matrix2::from_diagonal(&Vector2::new(-10.0, -10.0)),
     };
-    for r in on_both!(|f| f.update(&bad, &Vector2::new(10.0, -5.0))) {
+    for r in on_every_engine!(|f| f.update(&bad, &Vector2::new(10.0, -5.0))) {
         assert_eq!(
             r,
             Err(FilterError::NotPositiveDefinite {
@@ -258,7 +266,7 @@ fn indefinite_innovation_covariance_is_rejected() {
     let bad = Position {
         r: Matrix2::new(1.0, 0.0, 0.0, -100.0),
     };
-    for r in on_both!(|f| f.update(&bad, &Vector2::new(10.0, -5.0))) {
+    for r in on_every_engine!(|f| f.update(&bad, &Vector2::new(10.0, -5.0))) {
         assert!(matches!(r, Err(FilterError::NotPositiveDefinite { .. })));
     }
 }
@@ -267,7 +275,7 @@ fn indefinite_innovation_covariance_is_rejected() {
 fn invalid_steps_are_rejected() {
     let u = Vector2::new(0.1, 0.1);
     for dt in [-0.1, -1e-300, f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-        for r in on_both!(|f| f.predict(&u, dt)) {
+        for r in on_every_engine!(|f| f.predict(&u, dt)) {
             match r {
                 Err(FilterError::InvalidStep { dt: got }) => {
                     assert_eq!(got.to_bits(), dt.to_bits())
@@ -278,7 +286,7 @@ fn invalid_steps_are_rejected() {
     }
     // predict_to a non-finite time: also an invalid step.
     for t in [f64::NAN, f64::INFINITY] {
-        for r in on_both!(|f| f.predict_to(&u, t)) {
+        for r in on_every_engine!(|f| f.predict_to(&u, t)) {
             assert!(matches!(r, Err(FilterError::InvalidStep { .. })), "{r:?}");
         }
     }
@@ -287,7 +295,7 @@ fn invalid_steps_are_rejected() {
 #[test]
 fn predict_to_the_past_is_rejected() {
     let u = Vector2::new(0.1, 0.1);
-    for r in on_both!(|f| {
+    for r in on_every_engine!(|f| {
         let now = f.time();
         (now, f.predict_to(&u, now - 0.05))
     }) {
@@ -301,7 +309,7 @@ fn predict_to_the_past_is_rejected() {
         );
     }
     // Just one ulp into the past.
-    for r in on_both!(|f| f.predict_to(&u, f.time().next_down())) {
+    for r in on_every_engine!(|f| f.predict_to(&u, f.time().next_down())) {
         assert!(matches!(r, Err(FilterError::TimeWentBackwards { .. })));
     }
 }
@@ -332,6 +340,14 @@ fn gated_outlier_is_reported_and_ignored() {
     let before = snapshot(&eskf);
     gated(&mut |h, z| eskf.update(h, z).unwrap());
     assert_eq!(snapshot(&eskf), before);
+    let mut ukf = Ukf::new(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0)
+        .unwrap()
+        .with_config(UkfConfig::default().with_kalman(gate))
+        .unwrap();
+    warm_up(&mut ukf);
+    let before = snapshot(&ukf);
+    gated(&mut |h, z| ukf.update(h, z).unwrap());
+    assert_eq!(snapshot(&ukf), before);
 
     // An inlier passes the same gate and does change the estimate.
     let z = Vector2::new(ekf.estimate()[0] + 0.5, ekf.estimate()[1] - 0.3);
@@ -444,7 +460,7 @@ fn manifold_eskf_is_unchanged_by_failed_steps() {
 /// `Error` policy rejects the step and leaves the filter as it was.
 #[test]
 fn ukf_repairs_or_rejects_a_covariance_that_fails_its_factor() {
-    use fusekit::engine::{CholeskyRepair, CovarianceUpdate, Ukf, UkfConfig};
+    use fusekit::engine::{CholeskyRepair, CovarianceUpdate};
     // Zero velocity variances: positive semi-definite, not definite.
     let singular = Matrix4::from_diagonal(&Vector4::new(4.0, 4.0, 0.0, 0.0));
     let ukf = |repair, update| {
