@@ -457,7 +457,8 @@ fn rk4_exact() -> Continuous<CvContinuous> {
     Continuous::new(CvContinuous).with_transition(Transition::ExactStep)
 }
 
-/// Runs the EKF and the ESKF (Euclidean space) of `model` against the textbook.
+/// Runs the EKF, the ESKF (Euclidean space) and the UKF (every sigma-point rule) of
+/// `model` against the textbook, in update form `form`.
 fn check_all_engines(model: Model, noise: Noise, form: CovarianceUpdate, events: &[Event]) {
     let t0 = 0.0;
     let textbook = || Textbook {
@@ -469,7 +470,7 @@ fn check_all_engines(model: Model, noise: Noise, form: CovarianceUpdate, events:
         t: t0,
     };
     let pn = noise.framework();
-    macro_rules! both_engines {
+    macro_rules! every_engine {
         ($propagator:expr) => {{
             let mut ekf = Kalman::ekf($propagator, Euclidean, x0(), p0(), pn.clone(), t0)
                 .unwrap()
@@ -484,25 +485,26 @@ fn check_all_engines(model: Model, noise: Noise, form: CovarianceUpdate, events:
             run_against_textbook(&mut eskf, &mut textbook(), events);
             // The ESKF's own chart is the Euclidean tangent: the same covariance.
             assert_eq!(*eskf.chart_covariance(), eskf.covariance());
-            if form == CovarianceUpdate::Standard {
-                // The UKF's update is the standard form; every sigma-point rule is exact on
-                // a linear model.
-                for sigma_points in SIGMA_POINTS {
-                    let mut ukf = Ukf::new($propagator, Euclidean, x0(), p0(), pn.clone(), t0)
-                        .unwrap()
-                        .with_config(UkfConfig::default().with_sigma_points(sigma_points))
-                        .unwrap();
-                    run_against_textbook(&mut ukf, &mut textbook(), events);
-                    assert_eq!(ukf.repairs(), 0);
-                }
+            // The UKF in the same update form (Joseph by default, the standard form too):
+            // every sigma-point rule is exact on a linear model.
+            for sigma_points in SIGMA_POINTS {
+                let ukf_config = UkfConfig::default()
+                    .with_sigma_points(sigma_points)
+                    .with_kalman(config(form));
+                let mut ukf = Ukf::new($propagator, Euclidean, x0(), p0(), pn.clone(), t0)
+                    .unwrap()
+                    .with_config(ukf_config)
+                    .unwrap();
+                run_against_textbook(&mut ukf, &mut textbook(), events);
+                assert_eq!(ukf.repairs(), 0);
             }
         }};
     }
     match model {
-        Model::Discrete => both_engines!(Discrete(CvDiscrete)),
-        Model::EulerFirstOrder => both_engines!(euler()),
-        Model::Euler(transition) => both_engines!(euler().with_transition(transition)),
-        Model::Rk4ExactStep => both_engines!(rk4_exact()),
+        Model::Discrete => every_engine!(Discrete(CvDiscrete)),
+        Model::EulerFirstOrder => every_engine!(euler()),
+        Model::Euler(transition) => every_engine!(euler().with_transition(transition)),
+        Model::Rk4ExactStep => every_engine!(rk4_exact()),
     }
 }
 
