@@ -217,9 +217,9 @@ fn backend_scratch_is_not_serialised() {
 }
 
 /// Why the UKF updates in Joseph form: on the fixed backend alone, `P₀` scaled by
-/// `1 + 4ε` changes the state after 0.8 s of flight by more than ten times the 1e-9 the
-/// backends are held to with the standard form `P − K S Kᵀ`, and by less than 1e-9 with
-/// the Joseph form.
+/// `1 + 4ε` changes the state after 0.8 s of flight by less than the 1e-9 the backends are
+/// held to (the standard form `P − K S Kᵀ`, printed beside it, cancels and amplifies the
+/// change; docs/framework.md gives the figures).
 #[test]
 fn ukf_joseph_form_does_not_amplify_round_off() {
     let scenario = scenario();
@@ -269,9 +269,8 @@ fn ukf_joseph_form_does_not_amplify_round_off() {
         change(CovarianceUpdate::Joseph),
     );
     println!("UKF, P0 × (1 + 4ε): relative state change {standard:.2e} (standard), {joseph:.2e} (Joseph)");
-    // Measured: 6.2e-8 (standard) against 1.5e-12 (Joseph) over the first 0.8 s, the fix
-    // at ignition included. The standard form's cancellation moves the state by more than
-    // the backends are held to; the Joseph form stays far inside it.
-    assert!(standard > 10.0 * TOL, "{standard}");
+    // What the default needs: the Joseph form keeps a 4-ulp change of P₀ inside the 1e-9
+    // the backends are held to. The standard form's figure is printed, not asserted (it
+    // would pin a weakness, and fail the day that form were improved).
     assert!(joseph < TOL, "{joseph}");
 }
