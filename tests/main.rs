@@ -1,4 +1,4 @@
-//! The integration tests, one module per file, built as one binary: fourteen binaries
+//! The integration tests, one module per file, built as one binary: a binary per file
 //! would each link the framework, the models and their dependencies again. `no_alloc` stays
 //! a binary of its own, since its counting global allocator must see only its own test.
 
@@ -7,6 +7,7 @@ mod autodiff;
 mod backend_kernels;
 mod backends;
 mod bad_input;
+mod config_round_trip;
 mod ins_model;
 mod linear_kf;
 mod montecarlo;
