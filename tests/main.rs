@@ -1,4 +1,4 @@
-//! The integration tests, one module per file, built as one binary: a binary per file
+//! The integration tests, one module per file, built as one binary: separate binaries
 //! would each link the framework, the models and their dependencies again. `no_alloc` stays
 //! a binary of its own, since its counting global allocator must see only its own test.
 
