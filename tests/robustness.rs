@@ -174,6 +174,7 @@ fn malformed_logs_are_errors_naming_file_line_and_column() {
         .unwrap_err();
     assert!(matches!(err, IoError::NoOverlap { .. }), "{err}");
     assert!(err.to_string().contains("do not overlap"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
     println!(
         "{} malformed-log cases, each a located error",
         cases.len() + 2

@@ -1159,12 +1159,6 @@ mod tests {
     use crate::sensors::{simulate_sensors, SensorConfig};
     use crate::test_files::{empty_dir, listing};
 
-    fn temp(name: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("fusekit-io-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir.join(name)
-    }
-
     fn bits(v: &Vector3<f64>) -> [u64; 3] {
         [v[0].to_bits(), v[1].to_bits(), v[2].to_bits()]
     }
@@ -1209,7 +1203,8 @@ mod tests {
                 }
             })
             .collect();
-        let (i, g) = (temp("exact-imu.csv"), temp("exact-gps.csv"));
+        let dir = empty_dir("io-exact");
+        let (i, g) = (dir.join("exact-imu.csv"), dir.join("exact-gps.csv"));
         write_imu(&i, &imu).unwrap();
         write_gps(&g, &gps).unwrap();
         let (imu_back, gps_back) =
@@ -1246,9 +1241,13 @@ mod tests {
             })
             .unwrap();
         let log = simulate_sensors(&flight.samples, &SensorConfig::default()).unwrap();
-        let (t, i, g) = (temp("truth.csv"), temp("imu.csv"), temp("gps.csv"));
-        let dir = t.parent().unwrap();
-        let files = write_logs(dir, Some(flight.samples.as_slice()), &log.imu, &log.gps);
+        let dir = empty_dir("io-logs");
+        let (t, i, g) = (
+            dir.join("truth.csv"),
+            dir.join("imu.csv"),
+            dir.join("gps.csv"),
+        );
+        let files = write_logs(&dir, Some(flight.samples.as_slice()), &log.imu, &log.gps);
         assert_eq!(files.unwrap(), [t.clone(), i.clone(), g.clone()]);
         let (imu, gps) = read_sensor_logs((&i, ReadOptions::IMU), (&g, ReadOptions::GPS)).unwrap();
         assert_eq!(imu, log.imu, "IMU bit for bit");
@@ -1645,7 +1644,8 @@ mod tests {
             "{}",
             sim.saturated
         );
-        let path = temp("saturated-imu.csv");
+        let dir = empty_dir("io-saturated");
+        let path = dir.join("saturated-imu.csv");
         write_imu(&path, &sim.imu).unwrap();
         let log = read_imu_log(&path, ReadOptions::IMU).unwrap();
         assert_eq!(
