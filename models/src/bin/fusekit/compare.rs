@@ -12,7 +12,7 @@ use fusekit_models::report::{
 };
 
 use crate::console::Console;
-use crate::logs::{locate, LogArgs};
+use crate::logs::{located, LogArgs};
 use crate::progress::Progress;
 use crate::{positive, stage_scenario, Common, Result, SCENARIO_FILE};
 
@@ -95,10 +95,7 @@ pub fn compare(args: &CompareArgs, console: &mut Console) -> Result<Vec<PathBuf>
     let case = Rd08Case::from_logs(&samples, &logs.imu.samples, gps, biases)?;
     let runs = scenario
         .compare(&case, engines, &mut Progress::new())
-        .map_err(|e| match locate(&e, &logs.imu, logs.gps.as_ref()) {
-            Some(at) => format!("{e} ({at})"),
-            None => e.to_string(),
-        })?;
+        .map_err(|e| located(&e, &logs))?;
     let steps = runs.first().map_or(0, |r| r.run.steps);
     // The IMU samples the runs flew: the truth's span, and the pad wait before it.
     let from = case.flight.samples.first().map_or(f64::NAN, |s| s.t) - scenario.pad.duration_s;

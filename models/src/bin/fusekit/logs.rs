@@ -137,12 +137,16 @@ fn check_coverage(imu: &Log<ImuSample>, gps: &Log<GpsFix>, max_gap: f64) -> Resu
     Ok(())
 }
 
+/// `error`'s message, followed by where in `logs` the sample it names sits, if any.
+pub fn located(error: &CaseError, logs: &FlightLogs) -> String {
+    match locate(error, &logs.imu, logs.gps.as_ref()) {
+        Some(at) => format!("{error} ({at})"),
+        None => error.to_string(),
+    }
+}
+
 /// Where in the logs the sample an error names sits ("imu.csv:1234"), if it names one.
-pub fn locate(
-    error: &CaseError,
-    imu: &Log<ImuSample>,
-    gps: Option<&Log<GpsFix>>,
-) -> Option<String> {
+fn locate(error: &CaseError, imu: &Log<ImuSample>, gps: Option<&Log<GpsFix>>) -> Option<String> {
     let run_error = match error {
         CaseError::Run(e) | CaseError::Stopped { source: e, .. } => e,
         CaseError::ImuNotAtRest(e) => return Some(imu.at(e.index)),

@@ -17,7 +17,7 @@ use fusekit_models::rocket::Rocket;
 use nalgebra::SVector;
 
 use crate::console::Console;
-use crate::logs::{locate, LogArgs};
+use crate::logs::{located, LogArgs};
 use crate::progress::Progress;
 use crate::{positive, stage_scenario, Common, Result, SCENARIO_FILE};
 
@@ -211,10 +211,7 @@ fn failed(
     scenario: &fusekit_models::rd08::Scenario,
     logs: &crate::logs::FlightLogs,
 ) -> String {
-    let mut message = error.to_string();
-    if let Some(at) = locate(&error, &logs.imu, logs.gps.as_ref()) {
-        message = format!("{message} ({at})");
-    }
+    let mut message = located(&error, logs);
     if let CaseError::Stopped { partial, .. } = &error {
         let written = out.stage().and_then(|staging| {
             let mut files = write_run(staging.dir(), &format!("{name}_partial"), partial)?;
