@@ -32,10 +32,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(|a| a.parse())
         .transpose()?
         .unwrap_or_default();
-    let scenario = Scenario {
-        engine,
-        ..Scenario::default()
-    };
+    let scenario = Scenario::default().with_engine(engine);
     let case = scenario.sense(scenario.fly(&Rocket::rd08()?)?)?;
     let imu = &case.log.imu;
     let k = 1000;

@@ -21,6 +21,23 @@
 
 /// `with_<field>(self, value) -> Self` for fields of a `#[non_exhaustive]` config struct,
 /// which other crates cannot build with a literal: `RunConfig::default().with_until(..)`.
+///
+/// Each entry is `with_name => field: Type`, with its doc comment:
+///
+/// ```
+/// #[derive(Default)]
+/// #[non_exhaustive]
+/// pub struct Limits {
+///     /// Largest step (s).
+///     pub max_step: f64,
+/// }
+/// fusekit::with_setters!(Limits {
+///     /// Sets [`Limits::max_step`].
+///     with_max_step => max_step: f64,
+/// });
+/// assert_eq!(Limits::default().with_max_step(0.5).max_step, 0.5);
+/// ```
+#[macro_export]
 macro_rules! with_setters {
     ($ty:ty { $($(#[$doc:meta])* $name:ident => $field:ident: $t:ty),* $(,)? }) => {
         impl $ty {

@@ -38,10 +38,7 @@ const TOL: f64 = 1e-9;
 const UKF_STATE_TOL: f64 = 2e-9;
 
 fn scenario() -> Scenario {
-    Scenario {
-        duration_s: 20.0,
-        ..Scenario::default()
-    }
+    Scenario::default().with_duration_s(20.0)
 }
 
 fn case(scenario: &Scenario) -> Rd08Case {
@@ -157,10 +154,7 @@ fn run_engine<B: Backend>(scenario: &Scenario, case: &Rd08Case, backend: B) -> F
 }
 
 fn kalman_agrees(engine: EngineKind) {
-    let scenario = Scenario {
-        engine,
-        ..scenario()
-    };
+    let scenario = scenario().with_engine(engine);
     let case = case(&scenario);
     let reference = run_engine(&scenario, &case, NalgebraFixed);
     assert!(reference.innovations.len() > 100);

@@ -106,11 +106,9 @@ fn every_config_combination_round_trips() {
 fn scenarios_round_trip_through_their_reader() {
     for q_variant in [QVariant::Consistent, QVariant::Literal] {
         for sigma in sigma_points() {
-            let scenario = Scenario {
-                q_variant,
-                sigma_points: sigma,
-                ..Scenario::default()
-            };
+            let scenario = Scenario::default()
+                .with_q_variant(q_variant)
+                .with_sigma_points(sigma);
             let text = toml::to_string(&scenario).unwrap();
             assert_eq!(Scenario::from_toml_str(&text).unwrap(), scenario, "{text}");
         }

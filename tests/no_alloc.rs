@@ -112,10 +112,7 @@ fn count<F: Filter<NX, NE, NU>>(mut f: F, case: &Rd08Case, gps: &Gps, warm: bool
 
 #[test]
 fn filter_steps_allocate_nothing_on_the_fixed_and_faer_backends() {
-    let scenario = Scenario {
-        duration_s: 3.0,
-        ..Scenario::default()
-    };
+    let scenario = Scenario::default().with_duration_s(3.0);
     let case = scenario
         .sense(scenario.fly(&Rocket::rd08().unwrap()).unwrap())
         .unwrap();
@@ -132,12 +129,11 @@ fn filter_steps_allocate_nothing_on_the_fixed_and_faer_backends() {
     );
 
     for engine in EngineKind::ALL {
-        let filter = Scenario {
-            engine,
-            ..scenario.clone()
-        }
-        .build_filter_at(x0, t0)
-        .unwrap();
+        let filter = scenario
+            .clone()
+            .with_engine(engine)
+            .build_filter_at(x0, t0)
+            .unwrap();
         for (backend, n) in [
             (
                 "nalgebra-fixed",

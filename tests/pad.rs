@@ -13,10 +13,7 @@ use fusekit_models::rocket::Rocket;
 use nalgebra::Vector3;
 
 fn scenario(duration_s: f64) -> Scenario {
-    Scenario {
-        duration_s,
-        ..Scenario::default()
-    }
+    Scenario::default().with_duration_s(duration_s)
 }
 
 #[test]
@@ -92,10 +89,7 @@ fn bad_pad_configurations_and_missing_data_are_errors() {
         Scenario::from_toml_str("[pad]\nduration_s = 30.0\n")
             .unwrap()
             .pad,
-        PadAlignment {
-            duration_s: 30.0,
-            ..PadAlignment::default()
-        }
+        PadAlignment::default().with_duration_s(30.0)
     );
     // Logs that start at ignition cannot be aligned for 30 s before it.
     let cold = scenario(2.0);

@@ -220,18 +220,12 @@ fn an_unrecorded_run_filters_exactly_like_a_recorded_one() {
     use fusekit::run::Recording;
     use fusekit::EngineKind;
     use fusekit_models::rd08::run_flight;
-    let base = Scenario {
-        duration_s: 5.0,
-        ..Scenario::default()
-    };
+    let base = Scenario::default().with_duration_s(5.0);
     let case = case(&base);
     let gps = base.gps_model();
     let t_end = case.log.imu.last().unwrap().t;
     for engine in [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf] {
-        let scenario = Scenario {
-            engine,
-            ..base.clone()
-        };
+        let scenario = base.clone().with_engine(engine);
         let x0 = scenario.initial_estimate(&case.truth[0]);
         let build = || scenario.build_filter_at(x0, case.log.imu[0].t).unwrap();
         let (mut a, mut b) = (build(), build());

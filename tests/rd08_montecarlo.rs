@@ -34,10 +34,7 @@ const RUNS: usize = 20;
 /// fixed +5σ) and, with a pad, the survey errors. Both starts begin from the paper's
 /// initial estimate, so the pad is the only difference between them.
 fn base() -> Scenario {
-    let mut s = Scenario {
-        smoother: true,
-        ..Scenario::default()
-    };
+    let mut s = Scenario::default().with_smoother(true);
     s.sensors.bias = BiasModel::Random;
     s
 }

@@ -32,10 +32,7 @@ fn rd08() -> &'static Rd08Case {
 
 /// The default scenario with the χ² gate at 0.9999.
 fn gated() -> Scenario {
-    Scenario {
-        filter: KalmanConfig::default().with_gate_probability(Some(0.9999)),
-        ..Scenario::default()
-    }
+    Scenario::default().with_filter(KalmanConfig::default().with_gate_probability(Some(0.9999)))
 }
 
 // ---------------------------------------------------------------- malformed files
@@ -117,7 +114,7 @@ fn malformed_logs_are_errors_naming_file_line_and_column() {
         (imu_err(""), "imu.csv: no data rows"),
         (imu_err(ok), "imu.csv: 1 data row; an IMU log needs at least 2"),
         (
-            parse_imu("imu.csv", IMU_HEADER.as_bytes(), ReadOptions { max_gap_s: f64::NAN })
+            parse_imu("imu.csv", IMU_HEADER.as_bytes(), ReadOptions::new(f64::NAN))
                 .unwrap_err(),
             "max gap = NaN s must be positive",
         ),
@@ -377,14 +374,8 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
     let started = Instant::now();
     for scenario in [
         Scenario::default(),
-        Scenario {
-            engine: fusekit::EngineKind::Eskf,
-            ..gated()
-        },
-        Scenario {
-            engine: fusekit::EngineKind::Ukf,
-            ..Scenario::default()
-        },
+        gated().with_engine(fusekit::EngineKind::Eskf),
+        Scenario::default().with_engine(fusekit::EngineKind::Ukf),
     ] {
         let mut filter = scenario
             .build_filter_at(scenario.initial_estimate(&x0), 0.0)
@@ -498,9 +489,7 @@ fn check_times(times: &[f64]) {
 }
 
 fn parse_all(data: &[u8]) {
-    let open = ReadOptions {
-        max_gap_s: f64::INFINITY,
-    };
+    let open = ReadOptions::new(f64::INFINITY);
     if let Ok(v) = parse_imu("fuzz", data, open) {
         check_times(&v.iter().map(|s| s.t).collect::<Vec<_>>());
         assert!(v
@@ -515,11 +504,9 @@ fn parse_all(data: &[u8]) {
         // Whatever the file held, a truth read back is fit for the sensor simulation.
         simulate_sensors(
             &v,
-            &SensorConfig {
-                imu_rate_hz: 1.0,
-                gps_rate_hz: 1.0,
-                ..SensorConfig::default()
-            },
+            &SensorConfig::default()
+                .with_imu_rate_hz(1.0)
+                .with_gps_rate_hz(1.0),
         )
         .map(|_| ())
         .or_else(|e| match e {
@@ -594,10 +581,7 @@ fn fresh_filters() -> Vec<InsEngine> {
         .into_iter()
         .flat_map(|s| {
             fusekit::EngineKind::ALL.map(|engine| {
-                let s = Scenario {
-                    engine,
-                    ..s.clone()
-                };
+                let s = s.clone().with_engine(engine);
                 s.build_filter_at(x0, 0.0).unwrap()
             })
         })
@@ -736,7 +720,7 @@ fn checkpoint_and_resume_is_bitwise_identical() {
     let case = rd08();
     let n = 2_000; // 20 s of flight
     for engine in fusekit::EngineKind::ALL {
-        let scenario = Scenario { engine, ..gated() };
+        let scenario = gated().with_engine(engine);
         let filter = scenario
             .build_filter_at(scenario.initial_estimate(&case.truth[0]), 0.0)
             .unwrap();

@@ -19,15 +19,13 @@ fn ins_mechanization_reproduces_the_six_dof_flight() {
         .unwrap()
         .simulate(&Default::default())
         .unwrap();
-    let ideal = SensorConfig {
-        accel_noise_std: [0.0; 3],
-        gyro_noise_std: [0.0; 3],
-        bias: BiasModel::Fixed {
+    let ideal = SensorConfig::default()
+        .with_accel_noise_std([0.0; 3])
+        .with_gyro_noise_std([0.0; 3])
+        .with_bias(BiasModel::Fixed {
             gyro: [0.0; 3],
             accel: [0.0; 3],
-        },
-        ..SensorConfig::default()
-    };
+        });
     let log = simulate_sensors(&flight.samples, &ideal).unwrap();
     let s0 = &flight.samples[0];
     let mut x0 = SVector::<f64, NX>::zeros();

@@ -140,6 +140,7 @@ impl MeasurementModel<N, 3> for Magnetometer {
 
 /// The sensors' noise.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct Sensors {
     /// Gyro angle random walk (rad/√s): the density of its white rate noise.
     pub gyro_arw: f64,
@@ -150,6 +151,17 @@ pub struct Sensors {
     /// The magnetometer.
     pub magnetometer: Magnetometer,
 }
+
+fusekit::with_setters!(Sensors {
+    /// Sets [`Sensors::gyro_arw`].
+    with_gyro_arw => gyro_arw: f64,
+    /// Sets [`Sensors::gyro_bias_walk`].
+    with_gyro_bias_walk => gyro_bias_walk: f64,
+    /// Sets [`Sensors::accelerometer`].
+    with_accelerometer => accelerometer: Accelerometer,
+    /// Sets [`Sensors::magnetometer`].
+    with_magnetometer => magnetometer: Magnetometer,
+});
 
 impl Default for Sensors {
     /// A MEMS-grade unit: 0.16°/s per 200 Hz gyro sample, 3 mg accelerometer noise, a
@@ -228,6 +240,7 @@ pub fn attitude_error_deg(truth: &SVector<f64, N>, estimate: &SVector<f64, N>) -
 
 /// When the sensors sample: rates (Hz) and clock offsets (s) from the start.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct Clocks {
     /// Gyro (and filter) rate (Hz): the input grid starts at 0.
     pub gyro_hz: f64,
@@ -236,6 +249,15 @@ pub struct Clocks {
     /// Magnetometer rate (Hz) and offset (s).
     pub magnetometer: (f64, f64),
 }
+
+fusekit::with_setters!(Clocks {
+    /// Sets [`Clocks::gyro_hz`].
+    with_gyro_hz => gyro_hz: f64,
+    /// Sets [`Clocks::accelerometer`].
+    with_accelerometer => accelerometer: (f64, f64),
+    /// Sets [`Clocks::magnetometer`].
+    with_magnetometer => magnetometer: (f64, f64),
+});
 
 impl Default for Clocks {
     /// The gyro and the accelerometer at 200 Hz on one clock, the magnetometer at 20 Hz

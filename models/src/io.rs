@@ -278,6 +278,7 @@ pub enum IoError {
 
 /// Limits a log reader enforces.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct ReadOptions {
     /// The largest gap allowed between consecutive times (s), with a relative tolerance of
     /// 1e-9; a larger one is an [`IoError::Gap`]. It must be positive (else an
@@ -286,6 +287,10 @@ pub struct ReadOptions {
 }
 
 impl ReadOptions {
+    /// Options with the largest gap `max_gap_s` (s).
+    pub const fn new(max_gap_s: f64) -> Self {
+        Self { max_gap_s }
+    }
     /// IMU logs: 0.5 s (50 samples at 100 Hz): the filter would hold one input over a
     /// longer gap.
     pub const IMU: ReadOptions = ReadOptions { max_gap_s: 0.5 };

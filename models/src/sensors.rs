@@ -99,12 +99,20 @@ impl From<BiasModelFile> for BiasModel {
 /// (12 g, thrust axis).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct ImuFullScale {
     /// Gyro full scale, every axis (rad/s).
     pub gyro_rad_s: f64,
     /// Accelerometer full scale, every axis (m/s²).
     pub accel_m_s2: f64,
 }
+
+fusekit::with_setters!(ImuFullScale {
+    /// Sets [`ImuFullScale::gyro_rad_s`].
+    with_gyro_rad_s => gyro_rad_s: f64,
+    /// Sets [`ImuFullScale::accel_m_s2`].
+    with_accel_m_s2 => accel_m_s2: f64,
+});
 
 impl Default for ImuFullScale {
     /// ±2000 °/s (34.9 rad/s) and ±50 g (490.3325 m/s², standard gravity).
@@ -149,6 +157,7 @@ pub const MAX_GPS_RATE_HZ: f64 = 1e3;
 /// sensors (one seed per run), so a `seed` key here is an unknown-field error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct SensorConfig {
     /// IMU rate (Hz).
     pub imu_rate_hz: f64,
@@ -170,6 +179,27 @@ pub struct SensorConfig {
     #[serde(skip)]
     pub seed: u64,
 }
+
+fusekit::with_setters!(SensorConfig {
+    /// Sets [`SensorConfig::imu_rate_hz`].
+    with_imu_rate_hz => imu_rate_hz: f64,
+    /// Sets [`SensorConfig::gps_rate_hz`].
+    with_gps_rate_hz => gps_rate_hz: f64,
+    /// Sets [`SensorConfig::accel_noise_std`].
+    with_accel_noise_std => accel_noise_std: [f64; 3],
+    /// Sets [`SensorConfig::gyro_noise_std`].
+    with_gyro_noise_std => gyro_noise_std: [f64; 3],
+    /// Sets [`SensorConfig::gps_noise_std`].
+    with_gps_noise_std => gps_noise_std: [f64; 3],
+    /// Sets [`SensorConfig::bias_sigma_multiple`].
+    with_bias_sigma_multiple => bias_sigma_multiple: f64,
+    /// Sets [`SensorConfig::bias`].
+    with_bias => bias: BiasModel,
+    /// Sets [`SensorConfig::full_scale`].
+    with_full_scale => full_scale: ImuFullScale,
+    /// Sets [`SensorConfig::seed`].
+    with_seed => seed: u64,
+});
 
 impl Default for SensorConfig {
     /// Table 2: σ_a = [0.03, 0.03, 0.044] m/s², σ_g = 0.1564 °/s, GPS [1e-4°, 1e-4°, 20 m],

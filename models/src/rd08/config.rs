@@ -73,6 +73,7 @@ pub enum InitialEstimate {
 /// Initial 1σ of the estimate (Table 3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct InitialSigma {
     /// `σ_vN, σ_vE, σ_vD` (m/s).
     pub velocity: [f64; 3],
@@ -85,6 +86,19 @@ pub struct InitialSigma {
     /// Accelerometer-bias σ as a multiple of the nominal bias size `5σ_a` (Table 3: 10).
     pub accel_bias_factor: f64,
 }
+
+fusekit::with_setters!(InitialSigma {
+    /// Sets [`InitialSigma::velocity`].
+    with_velocity => velocity: [f64; 3],
+    /// Sets [`InitialSigma::position`].
+    with_position => position: [f64; 3],
+    /// Sets [`InitialSigma::quaternion`].
+    with_quaternion => quaternion: [f64; 4],
+    /// Sets [`InitialSigma::gyro_bias_factor`].
+    with_gyro_bias_factor => gyro_bias_factor: f64,
+    /// Sets [`InitialSigma::accel_bias_factor`].
+    with_accel_bias_factor => accel_bias_factor: f64,
+});
 
 impl Default for InitialSigma {
     fn default() -> Self {
@@ -101,6 +115,7 @@ impl Default for InitialSigma {
 /// The RD-08 scenario: everything a run needs besides the vehicle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct Scenario {
     /// Seed of the sensor noise and of the initial-estimate draw.
     pub seed: u64,
@@ -131,6 +146,33 @@ pub struct Scenario {
     /// The pre-launch wait on the pad (off by default: the paper's cold start).
     pub pad: PadAlignment,
 }
+
+fusekit::with_setters!(Scenario {
+    /// Sets [`Scenario::seed`].
+    with_seed => seed: u64,
+    /// Sets [`Scenario::duration_s`].
+    with_duration_s => duration_s: f64,
+    /// Sets [`Scenario::engine`].
+    with_engine => engine: EngineKind,
+    /// Sets [`Scenario::q_variant`].
+    with_q_variant => q_variant: QVariant,
+    /// Sets [`Scenario::filter`].
+    with_filter => filter: KalmanConfig,
+    /// Sets [`Scenario::initial_sigma`].
+    with_initial_sigma => initial_sigma: InitialSigma,
+    /// Sets [`Scenario::initial_error`].
+    with_initial_error => initial_error: InitialEstimate,
+    /// Sets [`Scenario::sensors`].
+    with_sensors => sensors: SensorConfig,
+    /// Sets [`Scenario::sigma_points`].
+    with_sigma_points => sigma_points: SigmaPoints,
+    /// Sets [`Scenario::cholesky_repair`].
+    with_cholesky_repair => cholesky_repair: CholeskyRepair,
+    /// Sets [`Scenario::smoother`].
+    with_smoother => smoother: bool,
+    /// Sets [`Scenario::pad`].
+    with_pad => pad: PadAlignment,
+});
 
 impl Default for Scenario {
     fn default() -> Self {

@@ -41,6 +41,7 @@ pub const MAX_PAD_S: f64 = 3600.0;
 /// The pre-launch phase.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct PadAlignment {
     /// How long the rocket waits on the pad before ignition (s); 0 is the paper's cold
     /// start. At most [`MAX_PAD_S`].
@@ -57,6 +58,21 @@ pub struct PadAlignment {
     /// 1σ of the surveyed rail attitude, per axis (deg); 0 fuses no attitude.
     pub attitude_sigma_deg: f64,
 }
+
+fusekit::with_setters!(PadAlignment {
+    /// Sets [`PadAlignment::duration_s`].
+    with_duration_s => duration_s: f64,
+    /// Sets [`PadAlignment::rate_hz`].
+    with_rate_hz => rate_hz: f64,
+    /// Sets [`PadAlignment::zero_velocity_sigma`].
+    with_zero_velocity_sigma => zero_velocity_sigma: f64,
+    /// Sets [`PadAlignment::zero_rate`].
+    with_zero_rate => zero_rate: bool,
+    /// Sets [`PadAlignment::position_sigma_m`].
+    with_position_sigma_m => position_sigma_m: f64,
+    /// Sets [`PadAlignment::attitude_sigma_deg`].
+    with_attitude_sigma_deg => attitude_sigma_deg: f64,
+});
 
 impl Default for PadAlignment {
     /// Off (the paper's cold start); with a `duration_s`: 10 Hz, 0.01 m/s, zero rate on,

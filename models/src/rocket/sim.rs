@@ -47,6 +47,7 @@ use thiserror::Error;
 /// Integration and output settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct SimConfig {
     /// Largest RK4 step (s); the step used is the output interval over the smallest integer
     /// that makes it no larger than this.
@@ -58,6 +59,17 @@ pub struct SimConfig {
     /// Stop at the first step that ends below the pad height after leaving the rail.
     pub stop_at_ground: bool,
 }
+
+fusekit::with_setters!(SimConfig {
+    /// Sets [`SimConfig::max_step`].
+    with_max_step => max_step: f64,
+    /// Sets [`SimConfig::output_rate_hz`].
+    with_output_rate_hz => output_rate_hz: f64,
+    /// Sets [`SimConfig::duration`].
+    with_duration => duration: f64,
+    /// Sets [`SimConfig::stop_at_ground`].
+    with_stop_at_ground => stop_at_ground: bool,
+});
 
 impl Default for SimConfig {
     /// 1 ms RK4, 100 Hz output, 52 s (the span the paper analyses), stop at ground impact.

@@ -81,12 +81,7 @@ pub fn compare(args: &CompareArgs, console: &mut Console) -> Result<Vec<PathBuf>
         return Err("--no-gps: compare always runs the engines with GPS and the first unaided; give the GPS log".into());
     }
     let logs = args.logs.read(&scenario)?;
-    let samples = io::read_truth(
-        &args.truth,
-        ReadOptions {
-            max_gap_s: args.max_truth_gap,
-        },
-    )?;
+    let samples = io::read_truth(&args.truth, ReadOptions::new(args.max_truth_gap))?;
     let biases = scenario.sensor_config().biases();
     let gps = logs
         .gps

@@ -60,12 +60,7 @@ impl LogArgs {
     /// Reads and checks the logs against `scenario` (its IMU full scale), warning of
     /// samples at the full scale: a saturated IMU under-reports, which no filter can see.
     pub fn read(&self, scenario: &Scenario) -> Result<FlightLogs> {
-        let imu = io::read_imu_log(
-            &self.imu,
-            ReadOptions {
-                max_gap_s: self.max_imu_gap,
-            },
-        )?;
+        let imu = io::read_imu_log(&self.imu, ReadOptions::new(self.max_imu_gap))?;
         let saturated = io::check_full_scale(&imu, &scenario.sensors.full_scale)?;
         if saturated > 0 {
             warn(format_args!(
@@ -76,12 +71,7 @@ impl LogArgs {
         }
         let gps = match (&self.gps, self.no_gps) {
             (Some(path), false) => {
-                let gps = io::read_gps_log(
-                    path,
-                    ReadOptions {
-                        max_gap_s: self.max_gps_gap,
-                    },
-                )?;
+                let gps = io::read_gps_log(path, ReadOptions::new(self.max_gps_gap))?;
                 check_coverage(&imu, &gps, self.max_gps_gap)?;
                 Some(gps)
             }

@@ -78,7 +78,7 @@ fn initial_state(initial: Option<(&Path, f64)>, t0: f64) -> Result<SVector<f64, 
     let mut x = SVector::<f64, NX>::zeros();
     match initial {
         Some((path, max_gap)) => {
-            let truth = io::read_truth(path, ReadOptions { max_gap_s: max_gap })?;
+            let truth = io::read_truth(path, ReadOptions::new(max_gap))?;
             let s = truth
                 .iter()
                 .find(|s| (s.t - t0).abs() <= 1e-3)

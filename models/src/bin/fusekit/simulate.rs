@@ -79,7 +79,7 @@ pub fn sense(
 ) -> Result<Vec<PathBuf>> {
     let scenario = common.scenario(|_| {})?;
     let out = common.out_dir(&[truth], &log_names(false))?;
-    let samples = io::read_truth(truth, ReadOptions { max_gap_s: max_gap })?;
+    let samples = io::read_truth(truth, ReadOptions::new(max_gap))?;
     let log = simulate_sensors(&samples, &scenario.sensor_config())?;
     let v3 = |v: &nalgebra::Vector3<f64>| format!("[{:.3e}, {:.3e}, {:.3e}]", v[0], v[1], v[2]);
     console.line(format_args!(
