@@ -15,52 +15,14 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use clap::{Parser, ValueEnum};
-use fusekit::engine::SigmaPoints;
+use clap::Parser;
 use fusekit::montecarlo::{MonteCarlo, ProgressObserver};
-use fusekit::EngineKind;
 use fusekit_models::campaign::{campaign_table, run_campaign};
 use fusekit_models::io;
-use fusekit_models::rd08::{InitialEstimate, QVariant, Scenario};
+use fusekit_models::rd08::options::{BiasChoice, CompareOptions};
+use fusekit_models::rd08::Scenario;
 use fusekit_models::report::{comparison_table, write_comparison};
 use fusekit_models::rocket::Rocket;
-use fusekit_models::sensors::BiasModel;
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum QArg {
-    /// Q = C W Cᵀ ΔT² (consistent with per-sample IMU variances; erratum 3).
-    Consistent,
-    /// Q = C W Cᵀ ΔT (the paper's eq. 29 as printed).
-    Literal,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum InitArg {
-    /// Navigation states from the truth, biases zero (the paper's start).
-    Paper,
-    /// Every state drawn from N(x₀, P₀) with the run's seed (what a consistency test needs).
-    Drawn,
-    /// The true state.
-    Truth,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum SigmaArg {
-    /// Van der Merwe's scaled points (α = 1, β = 2, κ = 0).
-    Merwe,
-    /// Julier's points with κ = 3 − D.
-    Julier,
-    /// The spherical cubature rule.
-    Cubature,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum BiasArg {
-    /// +5σ on every axis (the paper).
-    Paper,
-    /// Drawn per run from N(0, (5σ)²) with the run's seed.
-    Random,
-}
 
 /// Compare estimation engines (and the unaided INS) on the RD-08 flight.
 ///
@@ -78,42 +40,12 @@ struct Args {
     /// Output folder for CSV logs and PNG plots.
     #[arg(long, default_value = "rd08-out")]
     out: PathBuf,
-    /// Which process-noise variant of eq. 29 the filter uses [default: consistent].
-    #[arg(long, value_enum)]
-    q: Option<QArg>,
-    /// Engines, comma-separated: ekf (the paper's additive 16-state EKF), eskf (error-state
-    /// EKF, multiplicative quaternion), ukf (unscented, on the 15-dim tangent space).
-    #[arg(
-        long,
-        alias = "engine",
-        value_delimiter = ',',
-        default_value = "ekf,eskf,ukf"
-    )]
-    engines: Vec<EngineKind>,
-    /// Also run the fixed-interval smoothers (RTS for the EKFs, unscented RTS for the UKF).
-    #[arg(long)]
-    smooth: bool,
-    /// Seconds on the pad before ignition, with zero-velocity, zero-rate and survey
-    /// pseudo-measurements (0: the paper's cold start at ignition) [default: 0].
-    #[arg(long)]
-    pad: Option<f64>,
-    /// 1σ of the rail-attitude survey fused on the pad (deg; 0: none) [default: 1].
-    #[arg(long)]
-    pad_attitude_sigma: Option<f64>,
-    /// Fuse no zero-rate pseudo-measurement on the pad.
-    #[arg(long)]
-    no_zero_rate: bool,
-    /// The UKF's sigma-point rule [default: merwe].
-    #[arg(long, value_enum)]
-    sigma_points: Option<SigmaArg>,
-    /// Initial estimate [default: paper]. `drawn` is what a consistency (ANEES) study
-    /// assumes, but Table 3's P₀ is harsh (σ_λ = 0.04 rad is 255 km): use it with `--pad`.
-    #[arg(long, value_enum)]
-    init: Option<InitArg>,
+    #[command(flatten)]
+    compare: CompareOptions,
     /// True sensor biases [default: paper for one run, random for a campaign, whose runs
     /// must differ in every random quantity].
     #[arg(long, value_enum)]
-    biases: Option<BiasArg>,
+    biases: Option<BiasChoice>,
     /// Monte Carlo runs (seeds seed, seed + 1, …); 1 is the single comparison only.
     #[arg(long, default_value_t = 1)]
     runs: usize,
@@ -123,9 +55,6 @@ struct Args {
     /// A scenario TOML file (missing keys take the paper's values); flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Skip the PNG plots.
-    #[arg(long)]
-    no_plots: bool,
 }
 
 fn main() {
@@ -143,53 +72,20 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         )?,
         None => Scenario::default(),
     };
-    let engines = args.engines.clone();
-    let Some(&main_engine) = engines.first() else {
-        return Err("--engines needs at least one engine".into());
-    };
-    scenario.engine = main_engine;
-    scenario.smoother |= args.smooth;
-    scenario.pad.zero_rate &= !args.no_zero_rate;
     if let Some(v) = args.seed {
         scenario.seed = v;
     }
     if let Some(v) = args.duration {
         scenario.duration_s = v;
     }
-    if let Some(v) = args.pad {
-        scenario.pad.duration_s = v;
-    }
-    if let Some(v) = args.pad_attitude_sigma {
-        scenario.pad.attitude_sigma_deg = v;
-    }
-    scenario.pad.validate()?;
-    if let Some(v) = args.sigma_points {
-        scenario.sigma_points = match v {
-            SigmaArg::Merwe => SigmaPoints::default(),
-            SigmaArg::Julier => SigmaPoints::Julier { kappa: -12.0 },
-            SigmaArg::Cubature => SigmaPoints::Cubature,
-        };
-    }
-    if let Some(v) = args.q {
-        scenario.q_variant = match v {
-            QArg::Consistent => QVariant::Consistent,
-            QArg::Literal => QVariant::Literal,
-        };
-    }
-    if let Some(v) = args.init {
-        scenario.initial_error = match v {
-            InitArg::Paper => InitialEstimate::Paper,
-            InitArg::Drawn => InitialEstimate::DrawnFromP0,
-            InitArg::Truth => InitialEstimate::Truth,
-        };
-    }
-    let biases = args.biases.or((args.runs > 1).then_some(BiasArg::Random));
+    let biases = args
+        .biases
+        .or((args.runs > 1).then_some(BiasChoice::Random));
     if let Some(v) = biases {
-        scenario.sensors.bias = match v {
-            BiasArg::Paper => BiasModel::PlusSigmaMultiple,
-            BiasArg::Random => BiasModel::Random,
-        };
+        scenario.sensors.bias = v.model();
     }
+    args.compare.apply(&mut scenario)?;
+    let engines = args.compare.engines()?;
 
     // 1. Truth: the 6-DOF flight.
     let t0 = Instant::now();
@@ -214,7 +110,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 
     // 2. Sensors, then 3. the same engine and initial estimate with and without GPS.
     let case = scenario.sense(flight.clone())?;
-    let runs = scenario.compare(&case, &engines, &mut ())?;
+    let runs = scenario.compare(&case, engines, &mut ())?;
     let table = comparison_table(&runs);
     println!(
         "\nseed {}, {:.0} s, Q variant {:?}, {} IMU samples, {} GPS fixes, initial error {:?}, {}\n",
@@ -232,7 +128,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let (imu, gps) = (&case.log.imu, &case.log.gps);
     io::write_logs(&args.out, Some(&case.flight.samples), imu, gps)?;
-    let files = write_comparison(&args.out, &case, &runs, !args.no_plots)?;
+    let files = write_comparison(&args.out, &case, &runs, !args.compare.no_plots)?;
     io::write_text(
         &args.out.join("scenario.toml"),
         &toml::to_string(&scenario)?,
@@ -260,7 +156,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 .join(","),
             scenario.initial_error
         );
-        let report = run_campaign(&scenario, &flight, &engines, &mc, &ProgressObserver::new())?;
+        let report = run_campaign(&scenario, &flight, engines, &mc, &ProgressObserver::new())?;
         let table = campaign_table(&report);
         println!(
             "{} runs ({} failed) on {} threads in {:.1} s\n\n{table}",

@@ -2153,3 +2153,85 @@ fn killed_runs_never_leave_a_truncated_file() {
         "only {interrupted} of 8 kills interrupted a run"
     );
 }
+
+/// `compare` takes the rd08 example's comparison options (one type, `CompareOptions`):
+/// each reaches the `scenario.toml` it writes, and a value outside its domain is refused
+/// naming the key before anything is written.
+#[test]
+fn compare_takes_the_example_options() {
+    let case = Case::new("compare_takes_the_example_options");
+    let logs = [
+        "compare",
+        "--imu",
+        "imu.csv",
+        "--gps",
+        "gps.csv",
+        "--truth",
+        "truth.csv",
+        "--no-plots",
+        "--out",
+        "out",
+    ];
+    let mut args = logs.to_vec();
+    args.extend([
+        "--engines",
+        "ukf",
+        "--q",
+        "literal",
+        "--init",
+        "truth",
+        "--sigma-points",
+        "cubature",
+    ]);
+    let out = case.run(&args);
+    assert_ok(&out);
+    let written: toml::Table = String::from_utf8(case.read("out/scenario.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(written["engine"].as_str(), Some("ukf"));
+    assert_eq!(written["q_variant"].as_str(), Some("literal"));
+    assert_eq!(written["initial_error"].as_str(), Some("truth"));
+    assert_eq!(
+        written["sigma_points"]["kind"].as_str(),
+        Some("cubature"),
+        "{written}"
+    );
+    assert!(listing(&case.out()).contains(&"estimates_ukf_gps.csv".to_string()));
+
+    let case = Case::new("compare_refuses_an_option_out_of_domain");
+    let mut args = logs.to_vec();
+    args.push("--pad-attitude-sigma=-1");
+    let out = case.run(&args);
+    assert_error(
+        &out,
+        1,
+        &["after the command-line options", "attitude_sigma_deg"],
+    );
+    assert_nothing_written(&case.out());
+}
+
+/// `simulate --biases random` draws the biases from the seed and writes the model it used.
+#[test]
+fn simulate_biases_option_reaches_the_scenario() {
+    let case = Case::new("simulate_biases_option_reaches_the_scenario");
+    let out = case.run(&[
+        "simulate",
+        "--duration",
+        "1",
+        "--biases",
+        "random",
+        "--out",
+        "out",
+    ]);
+    assert_ok(&out);
+    let written: toml::Table = String::from_utf8(case.read("out/scenario.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(
+        written["sensors"]["bias"]["kind"].as_str(),
+        Some("random"),
+        "{written}"
+    );
+}

@@ -1,16 +1,19 @@
 //! The paper's RD-08 case, built on the framework's pipeline: its configuration
 //! ([`config`]), the simulated or logged case ([`case`]), the IMU as held input ([`imu`]),
 //! the pre-launch pad alignment ([`pad`]), the engine glue that flies a filter through the
-//! runner ([`flight`]), what a run produced ([`record`]) and its scores ([`metrics`]).
+//! runner ([`flight`]), what a run produced ([`record`]) and its scores ([`metrics`]);
+//! with the `cli` feature, the command-line options of a comparison (`options`).
 //!
 //! The modules depend on each other in one direction: `imu` ← `pad` ← `config` ← `case`,
-//! `record` ← `metrics`, and `flight` on all of them.
+//! `record` ← `metrics`, `flight` on all of them, and `options` on `config`.
 
 pub mod case;
 pub mod config;
 pub mod flight;
 pub mod imu;
 pub mod metrics;
+#[cfg(feature = "cli")]
+pub mod options;
 pub mod pad;
 pub mod record;
 

@@ -6,6 +6,7 @@ use clap::Args;
 use fusekit::EngineKind;
 use fusekit_models::io::{self, ReadOptions};
 use fusekit_models::rd08::flight::{aided_label, label_stem, smoothed_label};
+use fusekit_models::rd08::options::CompareOptions;
 use fusekit_models::rd08::{Rd08Case, UNAIDED_LABEL};
 use fusekit_models::report::{
     comparison_table, run_files, write_comparison, FIGURE_FILES, TABLE_FILE,
@@ -37,42 +38,22 @@ pub struct CompareArgs {
     /// The truth trajectory (CSV).
     #[arg(long)]
     truth: PathBuf,
-    /// Engines to compare, comma-separated, each once: ekf, eskf, ukf.
-    #[arg(long, value_delimiter = ',', default_value = "ekf,eskf,ukf")]
-    engines: Vec<EngineKind>,
-    /// Add each engine's smoothed pass to the comparison.
-    #[arg(long)]
-    smooth: bool,
+    #[command(flatten)]
+    options: CompareOptions,
     /// Largest gap allowed between truth samples (s).
     #[arg(long, default_value_t = ReadOptions::TRUTH.max_gap_s, value_parser = positive)]
     max_truth_gap: f64,
-    /// Skip the PNG figures.
-    #[arg(long)]
-    no_plots: bool,
     #[command(flatten)]
     common: Common,
 }
 
 /// `fusekit compare`.
 pub fn compare(args: &CompareArgs, console: &mut Console) -> Result<Vec<PathBuf>> {
-    let engines = &args.engines;
-    if engines.is_empty() {
-        return Err("--engines: give at least one engine".into());
-    }
-    if let Some((k, e)) = engines
-        .iter()
-        .enumerate()
-        .find(|(k, e)| engines[..*k].contains(e))
-    {
-        return Err(format!(
-            "--engines: {e} is given twice (entries {} and {})",
-            engines.iter().position(|x| x == e).map_or(0, |p| p + 1),
-            k + 1
-        )
-        .into());
-    }
     let common = &args.common;
-    let scenario = common.scenario(|s| s.smoother |= args.smooth)?;
+    let mut scenario = common.scenario(|_| {})?;
+    let options = &args.options;
+    options.apply(&mut scenario)?;
+    let engines = options.engines()?;
     let mut inputs = args.logs.inputs();
     inputs.push(args.truth.as_path());
     let names = comparison_outputs();
@@ -111,7 +92,7 @@ pub fn compare(args: &CompareArgs, console: &mut Console) -> Result<Vec<PathBuf>
     ));
     console.line(comparison_table(&runs));
     let staging = out.stage()?;
-    let mut files = write_comparison(staging.dir(), &case, &runs, !args.no_plots)?;
+    let mut files = write_comparison(staging.dir(), &case, &runs, !options.no_plots)?;
     files.push(stage_scenario(&staging, &scenario)?);
     staging.commit(&files, &names)
 }

@@ -25,6 +25,7 @@ use std::time::Instant;
 
 use clap::{Args, Parser, Subcommand};
 use fusekit_models::io::ReadOptions;
+use fusekit_models::rd08::options::BiasChoice;
 use fusekit_models::rd08::Scenario;
 
 use console::{warn, Console};
@@ -57,6 +58,8 @@ enum Command {
         #[arg(long, value_parser = positive)]
         duration: Option<f64>,
         #[command(flatten)]
+        biases: Biases,
+        #[command(flatten)]
         common: Common,
     },
     /// Simulate IMU and GPS logs from any truth trajectory with the paper's sensor models
@@ -69,6 +72,8 @@ enum Command {
         /// Largest gap allowed between truth samples (s).
         #[arg(long, default_value_t = ReadOptions::TRUTH.max_gap_s, value_parser = positive)]
         max_truth_gap: f64,
+        #[command(flatten)]
+        biases: Biases,
         #[command(flatten)]
         common: Common,
     },
@@ -105,6 +110,23 @@ struct Common {
     /// config that does not set `[filter] gate_probability` gates at 0.9999.
     #[arg(long)]
     no_gate: bool,
+}
+
+/// The sensor option of the commands that simulate sensors.
+#[derive(Args, Debug)]
+struct Biases {
+    /// True sensor biases (overrides the config's `[sensors] bias`) [default: paper].
+    #[arg(long, value_enum)]
+    biases: Option<BiasChoice>,
+}
+
+impl Biases {
+    /// Sets the scenario's bias model if the option is given.
+    fn apply(&self, scenario: &mut Scenario) {
+        if let Some(b) = self.biases {
+            scenario.sensors.bias = b.model();
+        }
+    }
 }
 
 /// The χ² gate probability of the command line when the config sets none: a consistent
@@ -185,14 +207,17 @@ fn main() {
     let started = Instant::now();
     let mut console = Console::default();
     let result = match Cli::parse().command {
-        Command::Simulate { duration, common } => {
-            simulate::simulate(duration, &common, &mut console)
-        }
+        Command::Simulate {
+            duration,
+            biases,
+            common,
+        } => simulate::simulate(duration, &biases, &common, &mut console),
         Command::Sense {
             truth,
             max_truth_gap,
+            biases,
             common,
-        } => simulate::sense(&truth, max_truth_gap, &common, &mut console),
+        } => simulate::sense(&truth, max_truth_gap, &biases, &common, &mut console),
         Command::Run(args) => run::run(&args, &mut console),
         Command::Compare(args) => compare::compare(&args, &mut console),
     };

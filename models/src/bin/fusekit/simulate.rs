@@ -9,7 +9,7 @@ use fusekit_models::sensors::simulate_sensors;
 
 use crate::console::{warn, Console};
 use crate::progress::Progress;
-use crate::{stage_scenario, Common, Result, SCENARIO_FILE};
+use crate::{stage_scenario, Biases, Common, Result, SCENARIO_FILE};
 
 /// The files a log-writing command writes.
 fn log_names(with_truth: bool) -> Vec<String> {
@@ -36,10 +36,12 @@ fn saturation_note(saturated: usize, total: usize) -> Option<String> {
 /// `fusekit simulate`.
 pub fn simulate(
     duration: Option<f64>,
+    biases: &Biases,
     common: &Common,
     console: &mut Console,
 ) -> Result<Vec<PathBuf>> {
     let scenario = common.scenario(|s| {
+        biases.apply(s);
         if let Some(d) = duration {
             s.duration_s = d;
         }
@@ -74,10 +76,11 @@ pub fn simulate(
 pub fn sense(
     truth: &Path,
     max_gap: f64,
+    biases: &Biases,
     common: &Common,
     console: &mut Console,
 ) -> Result<Vec<PathBuf>> {
-    let scenario = common.scenario(|_| {})?;
+    let scenario = common.scenario(|s| biases.apply(s))?;
     let out = common.out_dir(&[truth], &log_names(false))?;
     let samples = io::read_truth(truth, ReadOptions::new(max_gap))?;
     let log = simulate_sensors(&samples, &scenario.sensor_config())?;
