@@ -301,7 +301,10 @@ fn run_color(runs: &[PlotRun], j: usize) -> usize {
 const ENVELOPE_NOTE: &str = "dashed: ±3σ, in the run's colour";
 
 /// Writes figures 3–10 of the paper (and an attitude-error figure) into `dir`, returning
-/// the files written. `runs[0]` should be the GPS-aided run: its biases and ±3σ are drawn.
+/// the files written. `runs[0]` should be the GPS-aided run: its biases and ±3σ are drawn,
+/// and the error figures 8–10 compare it with the unaided run (labelled
+/// [`UNAIDED_LABEL`]) as the paper does. With more than one aided run, figures 11–13 show
+/// every aided run's errors, each with its own ±3σ.
 pub fn write_figures(
     dir: &Path,
     truth: &[TruthSample],
@@ -489,12 +492,15 @@ pub fn write_figures(
     let pick_velocity = |e: &StateError| -> [f64; 3] { e.velocity.into() };
     let pick_position = |e: &StateError| -> [f64; 3] { e.position.into() };
     let pick_attitude = |e: &StateError| -> [f64; 3] { e.attitude_deg.into() };
-    let all: Vec<usize> = (0..runs.len()).collect();
+    // The paper's figures compare the filter with and without GPS: the first run and the
+    // unaided INS. Its drift sets their scale; the engines' figures below zoom on the
+    // aided runs.
+    let paper_runs: Vec<usize> = (0..runs.len())
+        .filter(|&j| j == 0 || runs[j].label == UNAIDED_LABEL)
+        .collect();
     // The engines side by side too: every aided run (filters and smoothers), each with
     // its own ±3σ.
-    let aided: Vec<usize> = all
-        .iter()
-        .copied()
+    let aided: Vec<usize> = (0..runs.len())
         .filter(|&j| runs[j].label != UNAIDED_LABEL)
         .collect();
     for ((paper, title), (engines, what), (names, at, scale), pick) in [
@@ -531,7 +537,7 @@ pub fn write_figures(
             paper,
             title,
             first_envelope.as_deref(),
-            error_figure(&all, false, names, pick, (at, scale)),
+            error_figure(&paper_runs, false, names, pick, (at, scale)),
         )?;
         if aided.len() > 1 {
             save(
@@ -554,7 +560,6 @@ pub fn write_figures(
             })
             .collect()
     };
-    let q_errors: Vec<Vec<[f64; 5]>> = runs.iter().map(q_err).collect();
     save(
         "fig10_quaternion_error.png",
         "Fig. 10 — quaternion error (estimate − truth)",
@@ -563,12 +568,11 @@ pub fn write_figures(
             .map(|k| {
                 panel(
                     &format!("q{k}"),
-                    runs.iter()
-                        .zip(&q_errors)
-                        .enumerate()
-                        .map(|(j, (r, qs))| {
-                            let q = line(qs.iter().map(|q| (q[0], q[k + 1])));
-                            Series::solid(r.label, q, run_color(runs, j))
+                    paper_runs
+                        .iter()
+                        .map(|&j| {
+                            let q = line(q_err(&runs[j]).iter().map(|q| (q[0], q[k + 1])));
+                            Series::solid(runs[j].label, q, run_color(runs, j))
                         })
                         .collect(),
                 )
