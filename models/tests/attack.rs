@@ -2160,29 +2160,19 @@ fn killed_runs_never_leave_a_truncated_file() {
 #[test]
 fn compare_takes_the_example_options() {
     let case = Case::new("compare_takes_the_example_options");
-    let logs = [
-        "compare",
-        "--imu",
-        "imu.csv",
-        "--gps",
-        "gps.csv",
-        "--truth",
-        "truth.csv",
-        "--no-plots",
-        "--out",
-        "out",
-    ];
-    let mut args = logs.to_vec();
-    args.extend([
-        "--engines",
-        "ukf",
-        "--q",
-        "literal",
-        "--init",
-        "truth",
-        "--sigma-points",
-        "cubature",
-    ]);
+    let args = with(
+        &COMPARE,
+        &[
+            "--engines",
+            "ukf",
+            "--q",
+            "literal",
+            "--init",
+            "truth",
+            "--sigma-points",
+            "cubature",
+        ],
+    );
     let out = case.run(&args);
     assert_ok(&out);
     let written: toml::Table = String::from_utf8(case.read("out/scenario.toml"))
@@ -2200,9 +2190,7 @@ fn compare_takes_the_example_options() {
     assert!(listing(&case.out()).contains(&"estimates_ukf_gps.csv".to_string()));
 
     let case = Case::new("compare_refuses_an_option_out_of_domain");
-    let mut args = logs.to_vec();
-    args.push("--pad-attitude-sigma=-1");
-    let out = case.run(&args);
+    let out = case.run(&with(&COMPARE, &["--pad-attitude-sigma=-1"]));
     assert_error(
         &out,
         1,
