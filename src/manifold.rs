@@ -1093,4 +1093,110 @@ mod tests {
         let x = r * Vector3::new(1.0, 0.0, 0.0);
         assert!((x - Vector3::new(yaw.cos(), yaw.sin(), 0.0)).norm() < 1e-15);
     }
+
+    /// `x` with its quaternion block (at 1..5 of a 6-state) negated: the same state.
+    fn twin(x: &SVector<f64, 6>) -> SVector<f64, 6> {
+        let mut t = *x;
+        for k in 1..5 {
+            t[k] = -t[k];
+        }
+        t
+    }
+
+    /// `q` and `−q` are one rotation, and every operation of the quaternion block treats
+    /// them alike exactly: IEEE arithmetic is sign-symmetric (`(−a)·b = −(a·b)`, sums of
+    /// negated terms are the negated sum), and the logarithm takes the representative
+    /// with `q₀ ≥ 0`. So `⊟` on either side gives the same values, `⊞` the negated
+    /// quaternion, the rotation matrix and the tangent covariance the same values. (Equal
+    /// values, compared with `==`: `a − a` is `+0` whatever the signs, so a zero may come
+    /// out with the other sign.)
+    #[test]
+    fn a_negated_quaternion_is_exactly_the_same_state() {
+        let sp = QuaternionBlock::<1, 6, 5>;
+        let d = SVector::<f64, 5>::from_column_slice(&[0.5, 0.01, -0.2, 0.3, 2.0]);
+        for v in [
+            Vector3::new(0.4, 0.1, -0.7),
+            // Near a half-turn: q₀ ≈ 0.0125, so `⊞ d` crosses to q₀ < 0.
+            Vector3::new(0.0, 0.0, std::f64::consts::PI - 0.025),
+            // Past it: q₀ < 0 already.
+            Vector3::new(0.0, 3.2, 0.0),
+        ] {
+            let q = quat_exp(&v);
+            let x = SVector::<f64, 6>::from_column_slice(&[5.0, q[0], q[1], q[2], q[3], -1.0]);
+            let y = sp.plus(&x, &d);
+            let (xt, yt) = (twin(&x), twin(&y));
+            let reference: SVector<f64, 5> = sp.minus(&y, &x);
+            for (a, b) in [(&yt, &x), (&y, &xt), (&yt, &xt)] {
+                assert_eq!(sp.minus(a, b), reference, "{v:?}");
+            }
+            // The same rotation read from either sign: what `x ⊟ x` reads (zero, to the
+            // round-off of `q* ⊗ q`).
+            assert_eq!(sp.minus(&xt, &x), sp.minus(&x, &x), "{v:?}");
+            assert_eq!(sp.plus(&xt, &d), yt, "{v:?}");
+            let quaternion = |x: &SVector<f64, 6>| Vector4::new(x[1], x[2], x[3], x[4]);
+            assert_eq!(quat_to_dcm(&quaternion(&xt)), quat_to_dcm(&quaternion(&x)));
+            // The twin's ambient covariance is `S P S` (`S` negates the quaternion's
+            // coordinates, so their covariances with the others change sign): exactly the
+            // same tangent covariance.
+            let b = SMatrix::<f64, 6, 6>::from_fn(|r, c| ((r * 5 + c * 3) % 7) as f64 / 7.0 - 0.4);
+            let p = b * b.transpose() + SMatrix::<f64, 6, 6>::identity();
+            let s = SMatrix::<f64, 6, 6>::from_diagonal(&twin(&SVector::repeat(1.0)));
+            assert_eq!(
+                sp.tangent_covariance(&xt, &(s * p * s)),
+                sp.tangent_covariance(&x, &p)
+            );
+        }
+    }
+
+    /// A set of points whose quaternions carry mixed signs (as sigma points around a
+    /// half-turn do, some with `q₀ > 0`, some with `q₀ < 0`) has the mean and the
+    /// deviations of the same set with one sign: exactly (`==`), on the UKF's path
+    /// (`mean_and_deviations`) and the general one (`karcher_mean`).
+    #[test]
+    fn a_mean_does_not_see_its_points_quaternion_signs() {
+        let sp = QuaternionBlock::<1, 6, 5>;
+        let (points, weights) = sigma_like(0.05);
+        // Odd points negated; the start (the centre) is kept.
+        let mixed: Vec<_> = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| if i % 2 == 1 { twin(p) } else { *p })
+            .collect();
+        let mut devs = vec![SVector::<f64, 5>::zeros(); points.len()];
+        let mut mixed_devs = devs.clone();
+        let mu = sp.mean_and_deviations(&points, &weights, &points[0], 1e-12, &mut devs);
+        let mixed_mu = sp.mean_and_deviations(&mixed, &weights, &mixed[0], 1e-12, &mut mixed_devs);
+        assert_eq!(mixed_mu, mu);
+        for (a, b) in devs.iter().zip(&mixed_devs) {
+            assert_eq!(a, b);
+        }
+        assert_eq!(
+            karcher_mean(&sp, &mixed, &weights, mixed[0]),
+            karcher_mean(&sp, &points, &weights, points[0])
+        );
+        // From the negated start the mean is the negated mean: the same rotation.
+        assert_eq!(
+            karcher_mean(&sp, &mixed, &weights, twin(&mixed[0])),
+            twin(&karcher_mean(&sp, &points, &weights, points[0]))
+        );
+    }
+
+    /// At exactly a half-turn between two quaternions the shortest rotation is not unique
+    /// (π about `a` or about `−a`): `⊟` returns one of them, exactly π long, and either
+    /// way `x ⊞ (y ⊟ x)` is `y`'s rotation.
+    #[test]
+    fn a_half_turn_difference_is_pi_long_and_lands_on_the_rotation() {
+        let sp = QuaternionBlock::<0, 4, 3>;
+        let x = SVector::<f64, 4>::new(1.0, 0.0, 0.0, 0.0);
+        let y = SVector::<f64, 4>::new(0.0, 0.0, 0.0, 1.0);
+        for y in [y, -y] {
+            let d: SVector<f64, 3> = sp.minus(&y, &x);
+            assert_eq!((d[0], d[1], d[2].abs()), (0.0, 0.0, std::f64::consts::PI));
+            let back = sp.plus(&x, &d);
+            let (got, want) = (quat_to_dcm(&back), quat_to_dcm(&y));
+            // exp(π ẑ) = (cos π/2, 0, 0, sin π/2) with cos(π/2) = 6.1e-17 in f64, which
+            // enters the matrix doubled.
+            assert!((got - want).amax() < 4.0 * f64::EPSILON, "{got} vs {want}");
+        }
+    }
 }
