@@ -767,3 +767,87 @@ where
             .collect())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Discrete, DiscreteProcessModel};
+    use crate::scalar::Scalar;
+    use crate::Euclidean;
+
+    /// A random walk of three states (any propagator will do: `factor` reads only `P`).
+    struct Still;
+
+    impl DiscreteProcessModel<3, 0> for Still {
+        fn step<S: Scalar>(
+            &self,
+            x: &SVector<S, 3>,
+            _u: &SVector<S, 0>,
+            _t: f64,
+            _dt: f64,
+        ) -> SVector<S, 3> {
+            *x
+        }
+    }
+
+    type Filter3 = Ukf<Discrete<Still>, Euclidean, 3, 3, 0>;
+
+    /// A covariance with a negative eigenvalue that no jitter level reaches (−0.5 against
+    /// the largest jitter, 1e-6 of the mean diagonal): the repair clamps the eigenvalues,
+    /// as [`CholeskyRepair::Jitter`] documents. The factor's `LLᵀ` is symmetric and
+    /// positive definite, its positive eigenvalues are the input's and its negative one is
+    /// raised to the floor `1e-12·mean(diag)`, with the input's eigenvectors.
+    #[test]
+    fn an_indefinite_covariance_is_repaired_by_clamping_its_eigenvalues() {
+        // P = V diag(2, 1, −0.5) Vᵀ with V a rotation: mean diagonal 2.5/3.
+        let v = nalgebra::Rotation3::from_scaled_axis(nalgebra::Vector3::new(0.3, -0.5, 0.8))
+            .into_inner();
+        let lambda = [2.0, 1.0, -0.5];
+        let p = v
+            * SMatrix::<f64, 3, 3>::from_diagonal(&nalgebra::Vector3::from(lambda))
+            * v.transpose();
+        let level = p.trace() / 3.0;
+        let floor = 1e-12 * level;
+        let (l, repaired) = Filter3::factor(
+            &mut NalgebraFixed,
+            CholeskyRepair::Jitter { max_tries: 4 },
+            &p,
+        )
+        .unwrap();
+        assert!(repaired);
+        let repaired_p = l * l.transpose();
+        assert_eq!(repaired_p, repaired_p.transpose(), "symmetric");
+        assert!(repaired_p.cholesky().is_some(), "positive definite");
+        // The eigen-solve, the recomposition, the factor and LLᵀ each round by a few
+        // ulps of the largest eigenvalue: 64 ε·λ_max bounds them all, far below the gaps
+        // between the eigenvalues (and 3e-14 against the floor of 8.3e-13).
+        let tol = 64.0 * f64::EPSILON * 2.0;
+        for (k, want) in lambda.iter().map(|l| l.max(floor)).enumerate() {
+            let axis = v.column(k);
+            let got = (axis.transpose() * repaired_p * axis)[0];
+            assert!((got - want).abs() <= tol, "λ{k}: {got} vs {want}");
+            // An eigenvector of the input is one of the repaired matrix.
+            let image = repaired_p * axis;
+            assert!((image - axis * want).amax() <= tol, "v{k}: {image}");
+        }
+        // Within round-off that is the clamped matrix itself, down to the floor.
+        let clamped =
+            v * SMatrix::<f64, 3, 3>::from_diagonal(&nalgebra::Vector3::from(
+                lambda.map(|l| l.max(floor)),
+            )) * v.transpose();
+        assert!((repaired_p - clamped).amax() <= tol);
+        let smallest = repaired_p.symmetric_eigenvalues().min();
+        assert!(
+            smallest > 0.0 && (smallest - floor).abs() <= tol,
+            "{smallest}"
+        );
+
+        // The policy `Error` refuses the same covariance.
+        assert_eq!(
+            Filter3::factor(&mut NalgebraFixed, CholeskyRepair::Error, &p),
+            Err(FilterError::NotPositiveDefinite {
+                which: "state covariance P"
+            })
+        );
+    }
+}
