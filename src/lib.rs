@@ -72,8 +72,8 @@ pub mod testing;
 pub use dual::Dual;
 pub use engine::{
     CholeskyRepair, CovarianceUpdate, Ekf, Engine, EngineKind, Eskf, Filter, FilterBuilder, Gate,
-    Innovation, InputNoiseScaling, Kalman, KalmanConfig, Normalization, ProcessNoise, SigmaPoints,
-    SmoothedEstimate, Smoother, Ukf, UkfConfig,
+    Innovation, InputNoiseScaling, IteratedUpdate, Kalman, KalmanConfig, Normalization,
+    ProcessNoise, SigmaPoints, SmoothedEstimate, Smoother, Ukf, UkfConfig,
 };
 pub use error::FilterError;
 pub use manifold::{Euclidean, QuaternionBlock, StateSpace};

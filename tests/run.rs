@@ -60,6 +60,7 @@ impl Filter<1, 1, 1> for Trace {
             covariance: SMatrix::identity(),
             nis: z[0],
             accepted: z[0] < 100.0,
+            iterations: 1,
         })
     }
     fn estimate(&self) -> SVector<f64, 1> {

@@ -8,7 +8,8 @@ use super::smoother::{
     rts, PredictRecord, SmoothedEstimate, Smoother, MIN_CONDITIONAL_VARIANCE_RATIO,
 };
 use super::{
-    CovarianceUpdate, Filter, Gate, Innovation, KalmanConfig, Normalization, ProcessNoise,
+    CovarianceUpdate, Filter, Gate, Innovation, IteratedUpdate, KalmanConfig, Normalization,
+    ProcessNoise,
 };
 use crate::autodiff::jacobian;
 use crate::backend::{sparse_sandwich, symmetrize, vectorized, Backend, NalgebraFixed};
@@ -216,13 +217,7 @@ where
 
     /// The same filter with another numerical policy.
     pub fn with_config(mut self, config: KalmanConfig) -> Result<Self> {
-        if let Some(p) = config.gate_probability {
-            if !(p > 0.0 && p < 1.0) {
-                return Err(FilterError::InvalidConfig {
-                    what: format!("gate probability {p} is not in (0, 1)"),
-                });
-            }
-        }
+        config.validate()?;
         self.config = config;
         self.gate_cache = [0.0; 16];
         Ok(self)
@@ -339,6 +334,7 @@ where
             covariance: s,
             nis,
             accepted: true,
+            iterations: 1,
         };
         let threshold = match gate {
             Gate::Filter => self.gate_threshold(M),
@@ -351,7 +347,21 @@ where
                 return Ok(record);
             }
         }
-        let dx = gain * nu;
+        let (dx, h, gain, ph) = match self.config.iterated {
+            Some(it) if it.max_iterations > 1 => {
+                let (dx, h, iterations) = self.iterate(model, z, &r, it, gain * nu, nu)?;
+                record.iterations = iterations;
+                let (ph, s) = self.backend.innovation(&h, &self.p, &r);
+                let (_, gain) =
+                    self.backend
+                        .gain(&s, &ph, &nu)
+                        .ok_or(FilterError::NotPositiveDefinite {
+                            which: "innovation covariance S at the final iterate",
+                        })?;
+                (dx, h, gain, ph)
+            }
+            _ => (gain * nu, h, gain, ph),
+        };
         let mut x = self.chart.plus(&self.x, &dx);
         let mut p = match self.config.update {
             CovarianceUpdate::Joseph => self.backend.joseph(&gain, &h, &self.p, &r),
@@ -375,6 +385,87 @@ where
         self.x = x;
         self.p = p;
         Ok(record)
+    }
+
+    /// The iterated update's Gauss–Newton loop ([`IteratedUpdate`]) in the chart at the
+    /// prior `x̂`, from the EKF's step `first` (innovation `nu` at `x̂`):
+    /// the final correction `δ`, the Jacobian of `h(x̂ ⊞ δ)` at it, and the linearisations
+    /// used.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn iterate<H, const M: usize>(
+        &mut self,
+        model: &H,
+        z: &SVector<f64, M>,
+        r: &SMatrix<f64, M, M>,
+        it: IteratedUpdate,
+        first: SVector<f64, K>,
+        nu: SVector<f64, M>,
+    ) -> Result<(SVector<f64, K>, SMatrix<f64, M, K>, u32)>
+    where
+        H: MeasurementModel<N, M>,
+    {
+        let r_chol = r.cholesky().ok_or(FilterError::NotPositiveDefinite {
+            which: "measurement noise R",
+        })?;
+        let p_chol = self.p.cholesky().ok_or(FilterError::NotPositiveDefinite {
+            which: "prior covariance P (iterated update)",
+        })?;
+        let sd = self.p.diagonal().map(f64::sqrt);
+        let cost = |delta: &SVector<f64, K>, nu: &SVector<f64, M>| {
+            nu.dot(&r_chol.solve(nu)) + delta.dot(&p_chol.solve(delta))
+        };
+        // The model at x̂ ⊞ δ: h(x̂ ⊞ δ) and its Jacobian in δ.
+        let linearise = |delta: &SVector<f64, K>| {
+            let (zhat, h) = jacobian(delta, |d| {
+                model.measure(&self.chart.plus(&lift::<Dual<K>, N>(&self.x), d))
+            });
+            check_finite("predicted measurement (iterated update)", zhat.as_slice())?;
+            let nu = model.residual(z, &zhat);
+            check_finite("innovation (iterated update)", nu.as_slice())?;
+            Ok::<_, FilterError>((h, nu))
+        };
+        let mut delta = SVector::<f64, K>::zeros();
+        let mut cost_at = cost(&delta, &nu);
+        let mut target = first;
+        let mut iterations = 0;
+        loop {
+            // A Gauss–Newton step, halved while it raises the cost.
+            let step = target - delta;
+            let mut alpha = 1.0;
+            let (mut next, mut h_next, mut nu_next);
+            let mut halvings = 0;
+            loop {
+                next = delta + step * alpha;
+                (h_next, nu_next) = linearise(&next)?;
+                let c = cost(&next, &nu_next);
+                if c <= cost_at || halvings == IteratedUpdate::MAX_HALVINGS {
+                    cost_at = c;
+                    break;
+                }
+                alpha *= 0.5;
+                halvings += 1;
+            }
+            delta = next;
+            iterations += 1;
+            if iterations >= it.max_iterations {
+                return Ok((delta, h_next, iterations));
+            }
+            // The next step: the gain at δ applied to the innovation linearised there. One
+            // below the tolerance is not taken (for a linear model, the first step is the
+            // EKF's and the second is zero).
+            let (ph, s) = self.backend.innovation(&h_next, &self.p, r);
+            let (_, gain) =
+                self.backend
+                    .gain(&s, &ph, &nu_next)
+                    .ok_or(FilterError::NotPositiveDefinite {
+                        which: "innovation covariance S (iterated update)",
+                    })?;
+            target = gain * (nu_next + h_next * delta);
+            if (target - delta).component_div(&sd).amax() <= it.tolerance {
+                return Ok((delta, h_next, iterations));
+            }
+        }
     }
 
     fn gate_threshold(&mut self, m: usize) -> Option<f64> {

@@ -132,6 +132,15 @@ pub struct Innovation<const M: usize> {
     pub nis: f64,
     /// False when the gate rejected the measurement (the filter was left unchanged).
     pub accepted: bool,
+    /// How many linearisations of the measurement model the update used: 1, or up to
+    /// [`IteratedUpdate::max_iterations`] for an accepted iterated update.
+    #[serde(default = "one")]
+    pub iterations: u32,
+}
+
+/// [`Innovation::iterations`] of a record written without it.
+fn one() -> u32 {
+    1
 }
 
 /// The covariance measurement-update form.
@@ -264,7 +273,51 @@ pub struct KalmanConfig {
     /// Apply the reset Jacobian to the covariance after injecting an error-state correction
     /// (error-state engines only).
     pub reset_covariance: bool,
+    /// Iterate the measurement update to the maximum a posteriori estimate (the iterated
+    /// EKF); `None` is the single linearisation of the EKF.
+    pub iterated: Option<IteratedUpdate>,
 }
+
+/// The iterated measurement update: Gauss–Newton on the update's cost
+/// `‖z ⊟ h(x̂ ⊞ δ)‖²_R⁻¹ + ‖δ‖²_P⁻¹`, relinearising `h` at each iterate (Bell & Cathey 1993;
+/// Särkkä, *Bayesian Filtering and Smoothing*, 2013, §5.3). A step that raises the cost is
+/// halved until it lowers it (at most [`IteratedUpdate::MAX_HALVINGS`] times), so that an
+/// iteration never leaves the estimate worse than the one before. The covariance is
+/// updated with the gain and Jacobian at the final iterate.
+///
+/// In a config file: `iterated = { max_iterations = 10, tolerance = 1e-6 }`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
+pub struct IteratedUpdate {
+    /// The most linearisations an update uses (≥ 1; 1 is the EKF's update).
+    pub max_iterations: u32,
+    /// Converged when no component of a step exceeds this many prior standard deviations
+    /// of its coordinate.
+    pub tolerance: f64,
+}
+
+impl IteratedUpdate {
+    /// The most times a step is halved before it is taken as it stands.
+    pub const MAX_HALVINGS: u32 = 20;
+}
+
+impl Default for IteratedUpdate {
+    /// Ten iterations, converged at a millionth of a σ.
+    fn default() -> Self {
+        Self {
+            max_iterations: 10,
+            tolerance: 1e-6,
+        }
+    }
+}
+
+with_setters!(IteratedUpdate {
+    /// The same settings with [`IteratedUpdate::max_iterations`] set.
+    with_max_iterations => max_iterations: u32,
+    /// The same settings with [`IteratedUpdate::tolerance`] set.
+    with_tolerance => tolerance: f64,
+});
 
 with_setters!(KalmanConfig {
     /// The same policy with [`KalmanConfig::update`] set.
@@ -275,7 +328,34 @@ with_setters!(KalmanConfig {
     with_normalization => normalization: Normalization,
     /// The same policy with [`KalmanConfig::reset_covariance`] set.
     with_reset_covariance => reset_covariance: bool,
+    /// The same policy with [`KalmanConfig::iterated`] set.
+    with_iterated => iterated: Option<IteratedUpdate>,
 });
+
+impl KalmanConfig {
+    /// An error unless the gate probability lies in (0, 1) and an iterated update asks for
+    /// at least one iteration with a finite, non-negative tolerance.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(p) = self.gate_probability {
+            if !(p > 0.0 && p < 1.0) {
+                return Err(FilterError::InvalidConfig {
+                    what: format!("gate probability {p} is not in (0, 1)"),
+                });
+            }
+        }
+        if let Some(it) = self.iterated {
+            if it.max_iterations == 0 || !(it.tolerance >= 0.0 && it.tolerance.is_finite()) {
+                return Err(FilterError::InvalidConfig {
+                    what: format!(
+                        "iterated update: max_iterations = {} must be ≥ 1 and tolerance = {} finite and ≥ 0",
+                        it.max_iterations, it.tolerance
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+}
 
 impl Default for KalmanConfig {
     fn default() -> Self {
@@ -284,6 +364,7 @@ impl Default for KalmanConfig {
             gate_probability: None,
             normalization: Normalization::Always,
             reset_covariance: true,
+            iterated: None,
         }
     }
 }

@@ -369,12 +369,11 @@ where
 
     /// The same filter with another policy.
     pub fn with_config(mut self, config: UkfConfig) -> Result<Self> {
-        if let Some(p) = config.kalman.gate_probability {
-            if !(p > 0.0 && p < 1.0) {
-                return Err(FilterError::InvalidConfig {
-                    what: format!("gate probability {p} is not in (0, 1)"),
-                });
-            }
+        config.kalman.validate()?;
+        if config.kalman.iterated.is_some() {
+            return Err(FilterError::InvalidConfig {
+                what: "the UKF has no iterated update (`iterated` is for ekf and eskf)".into(),
+            });
         }
         self.config = config;
         self.set_weights()?;
@@ -648,6 +647,7 @@ where
             covariance: s,
             nis,
             accepted: true,
+            iterations: 1,
         };
         if let Some(threshold) = gate {
             if nis.is_nan() || nis > threshold {

@@ -231,6 +231,7 @@ mod tests {
             covariance: Matrix3::identity(),
             nis,
             accepted,
+            iterations: 1,
         }
     }
 

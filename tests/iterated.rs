@@ -1,0 +1,249 @@
+//! The iterated measurement update ([`IteratedUpdate`]): on a linear model it is the EKF's
+//! update, bit for bit, in one iteration; on a nonlinear one it reaches the maximum a
+//! posteriori estimate of the update — the gradient of its cost vanishes there — where the
+//! EKF's single step does not; on a manifold (the AHRS quaternion) it does so in the tangent
+//! space of the error-state chart.
+
+use fusekit::autodiff::jacobian;
+use fusekit::scalar::lift;
+use fusekit::{
+    Continuous, Euclidean, Filter, FilterBuilder, IteratedUpdate, KalmanConfig, MeasurementModel,
+    ProcessModel, ProcessNoise, Scalar, StateSpace,
+};
+use fusekit::{Dual, EngineKind};
+use fusekit_models::ahrs::{self, Magnetometer};
+use nalgebra::{SMatrix, SVector, Vector2};
+
+/// A body at rest in the plane: x = [pₓ, p_y], no input.
+#[derive(Clone, Debug)]
+struct AtRest;
+
+impl ProcessModel<2, 1> for AtRest {
+    fn derivative<S: Scalar>(
+        &self,
+        _x: &SVector<S, 2>,
+        _u: &SVector<S, 1>,
+        _t: f64,
+    ) -> SVector<S, 2> {
+        SVector::zeros()
+    }
+}
+
+/// A linear measurement of both coordinates' sum and difference.
+struct Linear;
+
+impl MeasurementModel<2, 2> for Linear {
+    fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
+        Vector2::new(
+            x[0].clone() + x[1].clone(),
+            x[0].clone() - x[1].clone() * 3.0,
+        )
+    }
+    fn noise(&self) -> SMatrix<f64, 2, 2> {
+        SMatrix::from_diagonal_element(0.25)
+    }
+}
+
+/// The range to a beacon at the origin and the squared range to one at (10, 0): a
+/// measurement that is far from linear over a prior of a few metres.
+struct Ranges;
+
+impl MeasurementModel<2, 2> for Ranges {
+    fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
+        let r0 = (x[0].clone() * x[0].clone() + x[1].clone() * x[1].clone()).sqrt();
+        let dx = x[0].clone() - 10.0;
+        let r1 = dx.clone() * dx + x[1].clone() * x[1].clone();
+        Vector2::new(r0, r1)
+    }
+    fn noise(&self) -> SMatrix<f64, 2, 2> {
+        SMatrix::from_diagonal(&Vector2::new(0.01, 0.04))
+    }
+}
+
+fn builder(p0: f64) -> FilterBuilder<Continuous<AtRest>, Euclidean, 2, 2, 1> {
+    FilterBuilder::new(Continuous::new(AtRest), Euclidean)
+        .initial(Vector2::new(3.0, 4.0), SMatrix::from_diagonal_element(p0))
+        .noise(ProcessNoise::additive(SMatrix::from_diagonal_element(0.01)))
+}
+
+fn iterated() -> KalmanConfig {
+    KalmanConfig::default().with_iterated(Some(IteratedUpdate::default().with_tolerance(1e-10)))
+}
+
+/// The update's cost `J(δ) = ‖z ⊟ h(x̂ ⊞ δ)‖²_R⁻¹ + δᵀP⁻¹δ` and its gradient in δ, in the
+/// tangent space of `space` at the prior `prior` (covariance `p`).
+fn cost_and_gradient<Sp, H, const N: usize, const D: usize, const M: usize>(
+    space: &Sp,
+    model: &H,
+    z: &SVector<f64, M>,
+    prior: &SVector<f64, N>,
+    p: &SMatrix<f64, D, D>,
+    delta: &SVector<f64, D>,
+) -> (f64, SVector<f64, D>)
+where
+    Sp: StateSpace<N, D>,
+    H: MeasurementModel<N, M>,
+{
+    let base = lift::<Dual<D>, N>(prior);
+    let (zhat, h) = jacobian(delta, |d| model.measure(&space.plus(&base, d)));
+    let nu = model.residual(z, &zhat);
+    let r_inv = model.noise().try_inverse().unwrap();
+    let p_inv = p.try_inverse().unwrap();
+    let cost = (nu.transpose() * r_inv * nu)[0] + (delta.transpose() * p_inv * delta)[0];
+    let gradient = (p_inv * delta - h.transpose() * r_inv * nu) * 2.0;
+    (cost, gradient)
+}
+
+#[test]
+fn on_a_linear_model_the_iterated_update_is_the_ekf_update_in_one_iteration() {
+    for kind in [EngineKind::Ekf, EngineKind::Eskf] {
+        let mut plain = builder(4.0).build(kind).unwrap();
+        let mut iter = builder(4.0).config(iterated()).build(kind).unwrap();
+        for k in 0..50 {
+            let z = Vector2::new(7.0 + 0.1 * (k as f64).sin(), -9.0 + 0.2 * (k as f64).cos());
+            for f in [&mut plain, &mut iter] {
+                f.predict(&SVector::zeros(), 0.1).unwrap();
+            }
+            let a = plain.update(&Linear, &z).unwrap();
+            let b = iter.update(&Linear, &z).unwrap();
+            assert_eq!((a.iterations, b.iterations), (1, 1), "{kind} step {k}");
+            // The same bits: the first Gauss–Newton step is the EKF's, and the second, zero
+            // to round-off, is not taken.
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(plain.estimate().as_slice()),
+                bits(iter.estimate().as_slice())
+            );
+            assert_eq!(
+                bits(plain.covariance().as_slice()),
+                bits(iter.covariance().as_slice())
+            );
+        }
+    }
+}
+
+#[test]
+fn on_a_nonlinear_model_the_iterated_update_reaches_the_maximum_a_posteriori_estimate() {
+    let z = Vector2::new(2.0, 70.0);
+    let p0 = 9.0;
+    let prior = Vector2::new(3.0, 4.0);
+    let p = SMatrix::<f64, 2, 2>::from_diagonal_element(p0);
+    let mut ekf = builder(p0).ekf().unwrap();
+    let mut iekf = builder(p0).config(iterated()).ekf().unwrap();
+    let a = ekf.update(&Ranges, &z).unwrap();
+    let b = iekf.update(&Ranges, &z).unwrap();
+    // The gate sees the same innovation: the prior's.
+    assert_eq!(a.nis.to_bits(), b.nis.to_bits());
+    let at =
+        |x: SVector<f64, 2>| cost_and_gradient(&Euclidean, &Ranges, &z, &prior, &p, &(x - prior));
+    let (cost_ekf, grad_ekf) = at(ekf.estimate());
+    let (cost_iekf, grad_iekf) = at(iekf.estimate());
+    assert!(
+        b.iterations > 1 && b.iterations < 10,
+        "{} iterations",
+        b.iterations
+    );
+    // Stationary to the tolerance: a step of 1e-10 σ leaves a gradient of that order times
+    // the cost's curvature (‖HᵀR⁻¹H‖ ≈ 10³ here), far below the EKF's.
+    assert!(grad_iekf.norm() < 1e-6, "IEKF gradient {grad_iekf}");
+    assert!(grad_ekf.norm() > 1.0, "EKF gradient {grad_ekf}");
+    assert!(cost_iekf < cost_ekf, "cost {cost_iekf} vs EKF {cost_ekf}");
+    // The cost's minimum is a minimum: every nearby point costs more.
+    for d in [
+        Vector2::new(1e-3, 0.0),
+        Vector2::new(0.0, 1e-3),
+        Vector2::new(-7e-4, 7e-4),
+    ] {
+        assert!(at(iekf.estimate() + d).0 > cost_iekf);
+    }
+}
+
+#[test]
+fn the_step_halving_never_raises_the_cost() {
+    // A prior far from the measurement: the full Gauss–Newton steps overshoot.
+    let z = Vector2::new(0.5, 95.0);
+    let p0 = 400.0;
+    let prior = Vector2::new(3.0, 4.0);
+    let p = SMatrix::<f64, 2, 2>::from_diagonal_element(p0);
+    let costs: Vec<f64> = (1..=8)
+        .map(|n| {
+            let config = KalmanConfig::default().with_iterated(Some(
+                IteratedUpdate::default()
+                    .with_max_iterations(n)
+                    .with_tolerance(0.0),
+            ));
+            let mut f = builder(p0).config(config).ekf().unwrap();
+            f.update(&Ranges, &z).unwrap();
+            cost_and_gradient(&Euclidean, &Ranges, &z, &prior, &p, &(f.estimate() - prior)).0
+        })
+        .collect();
+    let at_prior = cost_and_gradient(&Euclidean, &Ranges, &z, &prior, &p, &SVector::zeros()).0;
+    assert!(costs[0] <= at_prior, "{costs:?} vs {at_prior}");
+    // Non-increasing up to round-off: at convergence two evaluations of the same cost (the
+    // engine's, through Cholesky solves, and this one, through inverses) differ in the last
+    // bits, a few tens of ε relative for a sum of four terms.
+    for w in costs.windows(2) {
+        assert!(w[1] <= w[0] * (1.0 + 1e-14), "the cost rose: {costs:?}");
+    }
+    assert!(costs[7] < 0.5 * costs[0], "{costs:?}");
+}
+
+#[test]
+fn on_the_quaternion_the_iterated_error_state_update_is_stationary_in_the_tangent_space() {
+    let sensors = ahrs::Sensors::default();
+    let field = sensors.magnetometer.field;
+    let mag = Magnetometer {
+        field,
+        sigma: 0.002,
+    };
+    // The truth turned 40° from the prior about an axis off the field: far from linear.
+    let prior = SVector::<f64, 7>::from_column_slice(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    let space = ahrs::AhrsSpace::default();
+    let turn = SVector::<f64, 6>::from_column_slice(&[0.4, -0.5, 0.3, 0.0, 0.0, 0.0]);
+    let truth = space.plus(&prior, &(turn * (40f64.to_radians() / turn.norm())));
+    let z = mag.measure(&truth);
+    let p = ahrs::initial_covariance(1.0, 0.01);
+    let build = |config| {
+        ahrs::builder(&sensors, prior, p)
+            .config(config)
+            .eskf()
+            .unwrap()
+    };
+    let (mut eskf, mut ieskf) = (build(KalmanConfig::default()), build(iterated()));
+    eskf.update(&mag, &z).unwrap();
+    let record = ieskf.update(&mag, &z).unwrap();
+    let at = |x: &SVector<f64, 7>| {
+        cost_and_gradient(&space, &mag, &z, &prior, &p, &space.minus(x, &prior))
+    };
+    let (cost_plain, grad_plain) = at(&eskf.estimate());
+    let (cost_iter, grad_iter) = at(&ieskf.estimate());
+    assert!(record.iterations > 1, "{} iterations", record.iterations);
+    assert!(
+        grad_iter.norm() < 1e-6 * grad_plain.norm(),
+        "{grad_iter} vs {grad_plain}"
+    );
+    assert!(cost_iter < cost_plain, "{cost_iter} vs {cost_plain}");
+}
+
+#[test]
+fn invalid_iteration_settings_and_an_iterated_ukf_are_refused() {
+    for bad in [
+        IteratedUpdate::default().with_max_iterations(0),
+        IteratedUpdate::default().with_tolerance(-1.0),
+        IteratedUpdate::default().with_tolerance(f64::NAN),
+    ] {
+        let config = KalmanConfig::default().with_iterated(Some(bad));
+        let e = builder(1.0).config(config).ekf().unwrap_err();
+        assert!(e.to_string().contains("iterated update"), "{e}");
+    }
+    let e = builder(1.0).config(iterated()).ukf().unwrap_err();
+    assert!(e.to_string().contains("no iterated update"), "{e}");
+    // In a config file, with its keys checked.
+    let config: KalmanConfig = toml::from_str("iterated = { max_iterations = 4 }").unwrap();
+    assert_eq!(
+        config.iterated,
+        Some(IteratedUpdate::default().with_max_iterations(4))
+    );
+    let e = toml::from_str::<KalmanConfig>("iterated = { max_iteration = 4 }").unwrap_err();
+    assert!(e.to_string().contains("max_iteration"), "{e}");
+}
