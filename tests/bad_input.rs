@@ -506,3 +506,69 @@ fn ukf_repairs_or_rejects_a_covariance_that_fails_its_factor() {
     }
     assert_eq!(strict.repairs(), 0);
 }
+
+/// A covariance beyond the jitter's reach: pairwise correlations that no joint
+/// distribution has (ρ(pₓ, p_y) = ρ(pₓ, vₓ) = 0.9, ρ(p_y, vₓ) = −0.9: an eigenvalue of
+/// −0.85). The UKF's repair clamps its eigenvalues: the update is the Kalman update from
+/// the clamped prior, counted once, and the filter runs on from a posterior that needs no
+/// further repair.
+#[test]
+fn ukf_clamps_an_indefinite_covariance_and_runs_on() {
+    let sd = Vector4::new(2.0, 2.0, 1.0, 1.0);
+    let mut rho = Matrix4::identity();
+    for (i, j, r) in [(0, 1, 0.9), (0, 2, 0.9), (1, 2, -0.9)] {
+        rho[(i, j)] = r;
+        rho[(j, i)] = r;
+    }
+    let p0 = Matrix4::from_diagonal(&sd) * rho * Matrix4::from_diagonal(&sd);
+    let eig = p0.symmetric_eigen();
+    assert!(eig.eigenvalues.min() < -0.5, "{}", eig.eigenvalues);
+    let mut f = Ukf::new(Discrete(Cv), Euclidean, x0(), p0, noise(), 2.0).unwrap();
+    assert_eq!(f.repairs(), 0, "building the filter counts no repair");
+
+    // The clamp the repair documents, done here by hand: eigenvalues at least
+    // 1e-12·mean(diag), eigenvectors kept.
+    let floor = 1e-12 * p0.trace() / 4.0;
+    let clamped = {
+        let mut e = eig.clone();
+        e.eigenvalues.apply(|v| *v = v.max(floor));
+        e.recompose()
+    };
+    let sensor = good_sensor();
+    let z = Vector2::new(10.5, -5.5);
+    let h = SMatrix::<f64, 2, 4>::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+    let s = h * clamped * h.transpose() + sensor.r;
+    let k = clamped * h.transpose() * s.try_inverse().unwrap();
+    let x_kf = x0() + k * (z - h * x0());
+    let p_kf = clamped - k * s * k.transpose();
+
+    let innovation = f.update(&sensor, &z).unwrap();
+    assert!(innovation.accepted);
+    assert_eq!(f.repairs(), 1);
+    let p = f.covariance();
+    // The UKF is the Kalman filter on a linear model: they differ by round-off alone,
+    // a few ulps of the prior's 4 m² at each of a dozen products (S ≥ R = I keeps the
+    // inverse well conditioned).
+    let tol = 100.0 * f64::EPSILON * 4.0;
+    assert!((p - p_kf).amax() <= tol, "{}", (p - p_kf).amax());
+    // The estimate moves by K ν with |ν| < 1 m: the gain's round-off, not amplified.
+    assert!(
+        (f.estimate() - x_kf).amax() <= tol,
+        "{}",
+        (f.estimate() - x_kf).amax()
+    );
+    for step in 0..5 {
+        f.predict(&Vector2::new(0.1, 0.0), 0.1).unwrap();
+        f.update(&sensor, &(z + Vector2::new(0.01, 0.0) * step as f64))
+            .unwrap();
+        let p = f.covariance();
+        assert_eq!(p, p.transpose(), "step {step}: symmetric");
+        assert!(p.cholesky().is_some(), "step {step}: positive definite");
+        assert!(f.estimate().iter().all(|v| v.is_finite()));
+    }
+    assert_eq!(
+        f.repairs(),
+        1,
+        "the posterior of the clamped prior needs no repair"
+    );
+}
