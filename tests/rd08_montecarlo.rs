@@ -46,7 +46,8 @@ fn flight() -> &'static Trajectory {
 
 fn campaign(scenario: &Scenario) -> CampaignReport {
     let mc = MonteCarlo::new(RUNS).with_seed(1);
-    let report = run_campaign(scenario, flight(), &EngineKind::ALL, &mc, &()).unwrap();
+    let engines = [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf];
+    let report = run_campaign(scenario, flight(), &engines, &mc, &()).unwrap();
     println!("{}", campaign_table(&report));
     assert_eq!(report.failed, 0, "failed runs: {:?}", report.failures);
     assert_eq!(

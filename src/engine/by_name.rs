@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::smoother::{SmoothedEstimate, Smoother};
 use super::ukf::{CholeskyRepair, SigmaPoints, Ukf, UkfConfig};
-use super::{Ekf, Eskf, Filter, Gate, Innovation, KalmanConfig, ProcessNoise};
+use super::{Ekf, Eskf, Filter, Gate, Innovation, IteratedUpdate, KalmanConfig, ProcessNoise};
 use crate::backend::{Backend, NalgebraFixed};
 use crate::error::{FilterError, Result};
 use crate::manifold::{chart_jacobian, Euclidean, StateSpace};
@@ -16,14 +16,16 @@ use crate::model::{MeasurementModel, Propagator};
 
 /// The engines [`Engine`] can be: the value a configuration names.
 ///
-/// Parses from (and serialises to) its lower-case name: `"ekf"`, `"eskf"`, `"ukf"`.
+/// Parses from (and serialises to) its lower-case name: `"ekf"`, `"eskf"`, `"ukf"`,
+/// `"iekf"`, `"ieskf"`. The iterated engines are the Kalman engines with
+/// [`KalmanConfig::iterated`] on ([`IteratedUpdate::default`] unless the policy sets it).
 ///
 /// ```
 /// use fusekit::EngineKind;
 /// let kind: EngineKind = "eskf".parse().unwrap();
 /// assert_eq!(kind, EngineKind::Eskf);
 /// assert_eq!(kind.name(), "eskf");
-/// assert!("kalman".parse::<EngineKind>().unwrap_err().contains("ekf, eskf, ukf"));
+/// assert!("kalman".parse::<EngineKind>().unwrap_err().contains("ekf, eskf, ukf, iekf, ieskf"));
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -36,14 +38,24 @@ pub enum EngineKind {
     Eskf,
     /// The unscented Kalman filter on the manifold ([`Ukf`]).
     Ukf,
+    /// The iterated EKF: [`Ekf`] with its measurement update iterated to the MAP estimate.
+    Iekf,
+    /// The iterated error-state EKF: [`Eskf`] with its update iterated in the tangent space.
+    Ieskf,
 }
 
 impl EngineKind {
     /// Every engine, in the order of their names in [`EngineKind::NAMES`].
-    pub const ALL: [EngineKind; 3] = [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf];
+    pub const ALL: [EngineKind; 5] = [
+        EngineKind::Ekf,
+        EngineKind::Eskf,
+        EngineKind::Ukf,
+        EngineKind::Iekf,
+        EngineKind::Ieskf,
+    ];
 
     /// The names a configuration may use, comma-separated (for error messages and help).
-    pub const NAMES: &'static str = "ekf, eskf, ukf";
+    pub const NAMES: &'static str = "ekf, eskf, ukf, iekf, ieskf";
 
     /// The engine's name, as parsed.
     pub fn name(self) -> &'static str {
@@ -51,6 +63,8 @@ impl EngineKind {
             EngineKind::Ekf => "ekf",
             EngineKind::Eskf => "eskf",
             EngineKind::Ukf => "ukf",
+            EngineKind::Iekf => "iekf",
+            EngineKind::Ieskf => "ieskf",
         }
     }
 
@@ -125,10 +139,12 @@ where
     Sp: StateSpace<N, D>,
     B: Backend,
 {
-    /// Which engine this is.
+    /// Which engine this is (a Kalman engine with an iterated update is the iterated one).
     pub fn kind(&self) -> EngineKind {
         match self {
+            Engine::Ekf(f) if f.config().iterated.is_some() => EngineKind::Iekf,
             Engine::Ekf(_) => EngineKind::Ekf,
+            Engine::Eskf(f) if f.config().iterated.is_some() => EngineKind::Ieskf,
             Engine::Eskf(_) => EngineKind::Eskf,
             Engine::Ukf(_) => EngineKind::Ukf,
         }
@@ -410,16 +426,27 @@ where
         Ok(f)
     }
 
-    /// The engine named by `kind`.
+    /// The engine named by `kind`. The iterated engines take the policy's
+    /// [`KalmanConfig::iterated`], or [`IteratedUpdate::default`] if it sets none.
     pub fn build(&self, kind: EngineKind) -> Result<Engine<P, Sp, N, D, U>> {
+        let iterated = || {
+            let mut b = self.clone();
+            b.kalman
+                .iterated
+                .get_or_insert_with(IteratedUpdate::default);
+            b
+        };
         Ok(match kind {
             EngineKind::Ekf => Engine::Ekf(self.ekf()?),
             EngineKind::Eskf => Engine::Eskf(self.eskf()?),
             EngineKind::Ukf => Engine::Ukf(self.ukf()?),
+            EngineKind::Iekf => Engine::Ekf(iterated().ekf()?),
+            EngineKind::Ieskf => Engine::Eskf(iterated().eskf()?),
         })
     }
 
-    /// [`FilterBuilder::build`] from an engine's name (`"ekf"`, `"eskf"`, `"ukf"`).
+    /// [`FilterBuilder::build`] from an engine's name (`"ekf"`, `"eskf"`, `"ukf"`, `"iekf"`,
+    /// `"ieskf"`).
     pub fn build_named(&self, name: &str) -> Result<Engine<P, Sp, N, D, U>> {
         let kind = name
             .parse()

@@ -18,7 +18,8 @@ use crate::sensors::BiasModel;
 pub struct CompareOptions {
     /// Engines, comma-separated, each once: ekf (the paper's additive 16-state EKF), eskf
     /// (error-state EKF, multiplicative quaternion), ukf (unscented, on the 15-dim tangent
-    /// space). The first is the scenario's engine and also runs unaided.
+    /// space), iekf and ieskf (the two EKFs with iterated updates). The first is the
+    /// scenario's engine and also runs unaided.
     #[arg(
         long,
         alias = "engine",
@@ -265,7 +266,7 @@ mod tests {
             ),
             (
                 &["--engines", ""][..],
-                "unknown engine \"\": expected one of ekf, eskf, ukf",
+                "unknown engine \"\": expected one of ekf, eskf, ukf, iekf, ieskf",
             ),
             (
                 &["--pad=-1"][..],

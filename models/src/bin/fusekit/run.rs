@@ -26,7 +26,7 @@ use crate::{positive, stage_scenario, Common, Result, SCENARIO_FILE};
 pub struct RunArgs {
     #[command(flatten)]
     logs: LogArgs,
-    /// Engine (overrides the config's `engine`): ekf, eskf or ukf.
+    /// Engine (overrides the config's `engine`): ekf, eskf, ukf, iekf or ieskf.
     #[arg(long)]
     engine: Option<EngineKind>,
     /// Also run the fixed-interval smoother (RTS; unscented RTS for the UKF).
@@ -66,7 +66,7 @@ fn run_outputs(name: &str) -> Vec<String> {
 fn smoothing_bytes_per_step(engine: EngineKind) -> usize {
     let record = match engine {
         // The additive EKF records in its 16-dimensional ambient chart.
-        EngineKind::Ekf => std::mem::size_of::<PredictRecord<NX, NX>>(),
+        EngineKind::Ekf | EngineKind::Iekf => std::mem::size_of::<PredictRecord<NX, NX>>(),
         _ => std::mem::size_of::<PredictRecord<NX, NE>>(),
     };
     record + 3 * std::mem::size_of::<Estimate>()
