@@ -153,3 +153,52 @@ fn an_aligned_flight_starts_calibrated() {
     assert!(m.gyro_bias.rms_norm() < 0.1 * m_cold.gyro_bias.rms_norm());
     assert!(m.attitude_deg.rms_norm() < 0.1 * m_cold.attitude_deg.rms_norm());
 }
+
+/// A GPS fix stamped before its predecessor — in the pad wait, or in flight — is refused
+/// before anything runs, naming the fix by its index in the log and both times: nothing is
+/// fused out of order, and nothing is counted away as a pad fix.
+#[test]
+fn a_gps_fix_stamped_before_its_predecessor_is_refused_with_its_place() {
+    use fusekit::run::RunError;
+    let mut aligned = scenario(2.0);
+    aligned.pad.duration_s = 2.0;
+    let case = aligned
+        .sense(aligned.fly(&Rocket::rd08().unwrap()).unwrap())
+        .unwrap();
+    let ignition = case.flight.samples[0].t;
+    let gps = &case.log.gps;
+    let in_wait = gps.iter().position(|f| f.t > ignition - 1.0).unwrap();
+    let in_flight = gps.iter().position(|f| f.t > ignition + 0.5).unwrap();
+    assert!(in_wait >= 1 && gps[in_wait].t < ignition && in_flight > in_wait + 1);
+    // A flight fix stamped back into the wait, and a flight fix a little stale.
+    let stamps = [
+        (in_wait, gps[in_wait - 1].t - 0.05),
+        (in_flight, gps[in_flight - 1].t - 0.05),
+        (in_flight, ignition - 0.5),
+    ];
+    for (k, t) in stamps {
+        let mut stale = case.clone();
+        stale.log.gps[k].t = t;
+        let previous = stale.log.gps[k - 1].t;
+        match aligned.run(&stale, true) {
+            Err(CaseError::Run(e)) => match *e {
+                RunError::InvalidSample {
+                    ref stream,
+                    index,
+                    ref what,
+                } => {
+                    assert_eq!((stream.as_str(), index), ("gps", k), "{e}");
+                    let wanted = format!("time {t} s is not after the previous one, {previous} s");
+                    assert_eq!(what, &wanted);
+                }
+                ref other => panic!("fix {k} at {t} s: {other}"),
+            },
+            other => panic!(
+                "fix {k} at {t} s: expected a refusal, got {:?}",
+                other.map(|r| r.0.gps_unused)
+            ),
+        }
+    }
+    // The log as simulated flies.
+    assert!(aligned.run(&case, true).is_ok());
+}

@@ -251,6 +251,62 @@ fn malformed_streams_are_refused_with_the_sample() {
     assert!(f.calls.is_empty(), "nothing ran");
 }
 
+/// A source of someone else's making whose stamps go back mid-stream (a fix at 1.5 s
+/// after one at 2.0 s), with a second source that is fine.
+struct Backwards;
+
+impl MeasurementSource<Trace, 1, 1, 1> for Backwards {
+    fn name(&self) -> &str {
+        "stale"
+    }
+    fn dof(&self) -> usize {
+        1
+    }
+    fn times(&self) -> &[f64] {
+        &[0.5, 2.0, 1.5, 2.5]
+    }
+    fn check(&self, _index: usize) -> Result<(), String> {
+        Ok(())
+    }
+    fn update(
+        &mut self,
+        _filter: &mut Trace,
+        index: usize,
+    ) -> fusekit::error::Result<fusekit::run::InnovationSummary> {
+        panic!("sample {index} fused from a refused stream")
+    }
+}
+
+/// Time going backwards mid-stream is refused before anything runs, whoever wrote the
+/// source: the error names the stream, the sample and both times, and the filter is as it
+/// was (nothing predicted, nothing fused).
+#[test]
+fn a_stream_whose_time_goes_back_is_refused_before_anything_runs() {
+    let mut good = tags("good", &[0.25, 1.0], &[1.0, 2.0]);
+    let mut f = Trace::default();
+    let err = run(
+        &mut f,
+        &grid3(),
+        &mut [&mut good, &mut Backwards],
+        &RunConfig::default(),
+        &mut (),
+    )
+    .unwrap_err();
+    match &err {
+        RunError::InvalidSample {
+            stream,
+            index,
+            what,
+        } => {
+            assert_eq!((stream.as_str(), *index), ("stale", 2));
+            assert_eq!(what, "time 1.5 s is not after the previous one, 2 s");
+        }
+        other => panic!("{other}"),
+    }
+    assert_eq!(f.calls, vec![], "nothing ran");
+    assert_eq!(f.t.to_bits(), 0f64.to_bits());
+}
+
 /// Counts what the observer hears.
 #[derive(Default)]
 struct Heard {

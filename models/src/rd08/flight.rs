@@ -164,13 +164,16 @@ pub fn smooth_flight<F: Smoother<NX, NE>>(
 /// scenario has one, then the flight with GPS (fixes from the flight phase's start on;
 /// with a pad, the fixes of the wait are left to the survey and counted in
 /// [`FilterRun::gps_unused`]), recording every IMU step; then the smoother if the scenario
-/// asks for it. Returns the filter at the end and the run.
+/// asks for it. Returns the filter at the end and the run. A GPS log whose times do not
+/// increase throughout is refused before anything runs, naming the fix.
 pub fn fly_filter(
     scenario: &Scenario,
     x0_hat: SVector<f64, NX>,
     data: &FlightData,
     observer: &mut dyn FlightObserver,
 ) -> Result<(InsEngine, FilterRun), CaseError> {
+    let fixes = data.gps.unwrap_or(&[]);
+    check_fix_times(fixes)?;
     let mut filter = scenario.build_filter_at(x0_hat, data.start)?;
     let pad = if scenario.pad.duration_s > 0.0 {
         check_at_rest(data.imu, data.start, data.ignition, &data.survey)?;
@@ -186,7 +189,6 @@ pub fn fly_filter(
         PadReport::default()
     };
     let from = filter.time();
-    let fixes = data.gps.unwrap_or(&[]);
     // Before the flight phase: the pad's fixes, when there is a pad (its position comes
     // from the survey); without one, any such fix is out of the run's span and refused.
     let first = if scenario.pad.duration_s > 0.0 {
@@ -211,6 +213,41 @@ pub fn fly_filter(
         smooth_flight(&filter, &mut run)?;
     }
     Ok((filter, run))
+}
+
+/// Refuses a GPS log whose times are not finite and strictly increasing, naming the first
+/// offending fix by its index in the log and both times ([`RunError::InvalidSample`] of
+/// the stream [`GPS_STREAM`]), before the filter does anything.
+///
+/// The runner checks the fixes it fuses, but not the pad wait's, which are only counted
+/// (and split off by a search that assumes sorted times): a stale fix there would pass
+/// unseen, and a flight fix stamped back into the wait would be lost without a word.
+/// A fix stamped before its predecessor is an error rather than a counted rejection: in a
+/// log it means a corrupt or mis-merged file, which the user must hear of; fusing it late
+/// would need out-of-sequence retrodiction, and dropping it would hide the corruption
+/// along with every later symptom of it.
+fn check_fix_times(fixes: &[GpsFix]) -> Result<(), CaseError> {
+    let mut previous = f64::NEG_INFINITY;
+    for (index, fix) in fixes.iter().enumerate() {
+        let what = if !fix.t.is_finite() {
+            format!("time {} is not finite", fix.t)
+        } else if fix.t <= previous {
+            format!(
+                "time {} s is not after the previous one, {previous} s",
+                fix.t
+            )
+        } else {
+            previous = fix.t;
+            continue;
+        };
+        return Err(RunError::<NX, NE>::InvalidSample {
+            stream: GPS_STREAM.to_string(),
+            index,
+            what,
+        }
+        .into());
+    }
+    Ok(())
 }
 
 /// `e` with a GPS sample index of the fixes from `first` on made an index into the whole
