@@ -8,6 +8,7 @@ mod backend_kernels;
 mod backends;
 mod bad_input;
 mod config_round_trip;
+mod cuts;
 mod ins_model;
 mod iterated;
 mod linear_kf;
