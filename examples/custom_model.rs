@@ -8,7 +8,15 @@
 //! with a slowly wandering speed and turn rate. A radar at the origin measures range and
 //! bearing. The target circles the radar, so the bearing crosses ±π: the measurement model
 //! overrides [`MeasurementModel::residual`] to wrap the bearing innovation, and the run
-//! shows what happens without that override.
+//! shows what happens without that override. Every engine then sees an innovation of
+//! about 360° at the crossing. The EKF and the error-state EKF take it at face value and
+//! lose the track (an RMS position error twenty times larger, a mean NIS hundreds of
+//! times its bound). The UKF's sigma points happen to straddle the cut there: the spread of
+//! their predicted bearings inflates the predicted σ to over 100°, and the return is all
+//! but ignored — one lost update, which its averages do not show.
+//!
+//! The claims the run prints are checked by the tests at the end of this file (run with
+//! the integration tests, `tests/examples.rs`).
 //!
 //! ```text
 //! cargo run --example custom_model            # the EKF
@@ -23,11 +31,13 @@
 //! empty input on the filter's time grid) fusing a [`Stream`] of radar returns in time
 //! order.
 use std::f64::consts::PI;
+#[cfg(test)]
+use std::f64::consts::TAU;
 
 use fusekit::model::rk4_step;
 use fusekit::run::{run, InputStream, RunConfig, Stream};
 use fusekit::stats::chi2_mean_bounds;
-use fusekit::testing::{check_measurement_model, check_process_model, Tolerance};
+use fusekit::testing::{check_measurement_model, check_process_model, Report, Tolerance};
 use fusekit::{
     Continuous, Euclidean, FilterBuilder, MeasurementModel, ProcessModel, ProcessNoise, Scalar,
 };
@@ -90,8 +100,8 @@ impl MeasurementModel<5, 2> for RangeBearing {
         ))
     }
 
-    /// z ⊟ ẑ: a bearing of +179° against a prediction of −179° is a 2° innovation, not
-    /// −358°.
+    /// z ⊟ ẑ: a bearing of +179° against a prediction of −179° is a −2° innovation, not
+    /// 358°.
     fn residual(&self, z: &Vector2<f64>, predicted: &Vector2<f64>) -> Vector2<f64> {
         Vector2::new(z[0] - predicted[0], wrap(z[1] - predicted[1]))
     }
@@ -172,12 +182,15 @@ fn simulate(radar: &RangeBearing, x0: SVector<f64, 5>, rng: &mut ChaCha8Rng) -> 
 // ---------------------------------------------------------------------------------------
 
 /// What one filter run measured.
+#[derive(Debug, Clone, Copy)]
 struct Score {
     rms_position: f64,
     rms_speed: f64,
     rms_heading: f64,
     mean_nis: f64,
     updates: usize,
+    /// The bearing innovation of largest magnitude (rad) and its predicted σ, `√S` (rad).
+    worst_bearing: (f64, f64),
 }
 
 type Builder = FilterBuilder<Continuous<ConstantTurn>, Euclidean, 5, 5, 0>;
@@ -217,16 +230,39 @@ fn track<H: MeasurementModel<5, 2>>(
     }
     let n = samples.len() as f64;
     let nis = record.streams[0].accepted_nis();
+    let worst_bearing = radar
+        .innovations()
+        .iter()
+        .map(|i| (i.residual[1], i.covariance[(1, 1)].sqrt()))
+        .max_by(|a, b| a.0.abs().total_cmp(&b.0.abs()))
+        .unwrap_or((0.0, 0.0));
     Ok(Score {
         rms_position: (se_pos / n).sqrt(),
         rms_speed: (se_speed / n).sqrt(),
         rms_heading: (se_heading / n).sqrt(),
         mean_nis: nis.iter().sum::<f64>() / nis.len() as f64,
         updates: record.streams[0].innovations.len(),
+        worst_bearing,
     })
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// Everything the example prints for one engine.
+struct Demo {
+    /// The conformance suite's reports: the process model's, the measurement model's.
+    conformance: (Report, Report),
+    /// Consecutive radar returns on either side of the ±π bearing cut.
+    crossings: usize,
+    /// The run with the bearing wrap.
+    score: Score,
+    /// The χ²(2) 95 % bounds of the mean NIS over its updates.
+    nis_bounds: (f64, f64),
+    /// The same run with the default residual `z − ẑ`, or why it failed.
+    unwrapped: Result<Score, String>,
+}
+
+/// The whole example for the engine named `engine`: the conformance suite, the truth, the
+/// filter with and without the bearing wrap.
+fn demo(engine: &str) -> Result<Demo, Box<dyn std::error::Error>> {
     let radar = RangeBearing {
         origin: Vector2::zeros(),
         sigma_range: 2.0,
@@ -247,14 +283,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     let process = check_process_model(&ConstantTurn, &process_samples, Tolerance::default())?;
     let measurement = check_measurement_model(&radar, &states, Tolerance::default())?;
-    println!(
-        "conformance: passed — process model at {} states (worst |autodiff − finite diff| \
-         {:.1e}), measurement model at {} states ({:.1e})",
-        process.samples,
-        process.worst_state_jacobian_error,
-        measurement.samples,
-        measurement.worst_state_jacobian_error,
-    );
 
     // Truth: a circle of radius 300 m around the radar, 15 m/s, one lap every ~126 s.
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
@@ -272,10 +300,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let builder = FilterBuilder::new(Continuous::new(ConstantTurn), Euclidean)
         .initial(x0, p0)
         .noise(ProcessNoise::additive(qc));
-    // The engine is a name, as a configuration file or a command-line flag gives it.
-    let engine = std::env::args().nth(1).unwrap_or_else(|| "ekf".into());
 
-    let score = track(&builder, &engine, radar.clone(), &samples)?;
+    let score = track(&builder, engine, radar.clone(), &samples)?;
     let crossings = samples
         .iter()
         .filter_map(|s| s.z)
@@ -283,12 +309,52 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .windows(2)
         .filter(|w| (w[1][1] - w[0][1]).abs() > PI)
         .count();
-    let (lo, hi) = chi2_mean_bounds(0.95, 2, score.updates);
+    // The same run with the default residual z − ẑ.
+    let unwrapped =
+        track(&builder, engine, UnwrappedRangeBearing(&radar), &samples).map_err(|e| e.to_string());
+    Ok(Demo {
+        conformance: (process, measurement),
+        crossings,
+        score,
+        nis_bounds: chi2_mean_bounds(0.95, 2, score.updates),
+        unwrapped,
+    })
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // The engine is a name, as a configuration file or a command-line flag gives it.
+    let engine = std::env::args().nth(1).unwrap_or_else(|| "ekf".into());
+    let demo = demo(&engine)?;
+    let (process, measurement) = &demo.conformance;
     println!(
-        "{}, {:.0} s, {} range/bearing updates ({crossings} across the ±π bearing cut):",
+        "conformance: passed — process model at {} states (worst |autodiff − finite diff| \
+         {:.1e}), measurement model at {} states ({:.1e})",
+        process.samples,
+        process.worst_state_jacobian_error,
+        measurement.samples,
+        measurement.worst_state_jacobian_error,
+    );
+    let score = &demo.score;
+    let consistent = |s: &Score| {
+        if (demo.nis_bounds.0..=demo.nis_bounds.1).contains(&s.mean_nis) {
+            "consistent"
+        } else {
+            "NOT consistent"
+        }
+    };
+    let bearing = |s: &Score| {
+        format!(
+            "largest bearing innovation {:.1}° (predicted σ {:.1}°)",
+            s.worst_bearing.0.to_degrees(),
+            s.worst_bearing.1.to_degrees()
+        )
+    };
+    println!(
+        "{}, {:.0} s, {} range/bearing updates ({} across the ±π bearing cut):",
         engine.to_uppercase(),
         STEPS as f64 * DT,
         score.updates,
+        demo.crossings,
     );
     println!(
         "  RMS error: position {:.2} m, speed {:.3} m/s, heading {:.3}°",
@@ -300,22 +366,105 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "  average NIS {:.3} (χ²(2) 95% bounds for the mean of {} values: [{:.3}, {:.3}]) — {}",
         score.mean_nis,
         score.updates,
-        lo,
-        hi,
-        if (lo..=hi).contains(&score.mean_nis) {
-            "consistent"
-        } else {
-            "NOT consistent"
-        }
+        demo.nis_bounds.0,
+        demo.nis_bounds.1,
+        consistent(score)
     );
-
-    // The same run with the default residual z − ẑ.
-    match track(&builder, &engine, UnwrappedRangeBearing(&radar), &samples) {
+    println!("  {}", bearing(score));
+    match &demo.unwrapped {
         Ok(s) => println!(
-            "without the bearing wrap: RMS position {:.1} m, average NIS {:.3e}",
-            s.rms_position, s.mean_nis
+            "without the bearing wrap: {}, RMS position {:.1} m, average NIS {:.3e} — {}",
+            bearing(s),
+            s.rms_position,
+            s.mean_nis,
+            consistent(s)
         ),
         Err(e) => println!("without the bearing wrap the filter fails: {e}"),
     }
     Ok(())
+}
+
+/// The claims [`main`] prints, for every engine (this file is compiled into the
+/// integration tests as a module, `tests/examples.rs`).
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The runs are seeded: what they print is fixed, and these are its claims.
+    #[test]
+    fn the_printed_claims_hold_for_every_engine() {
+        for engine in ["ekf", "eskf", "ukf"] {
+            // The conformance suite passed (`demo` fails otherwise), at every state.
+            let demo = demo(engine).unwrap();
+            assert_eq!(
+                (demo.conformance.0.samples, demo.conformance.1.samples),
+                (3, 3)
+            );
+            // The bearing crosses the cut, so the wrap is exercised at all.
+            assert!(demo.crossings >= 1, "{engine}");
+            // With the wrap: "consistent", and no innovation the long way round (the
+            // largest within 5 of its σ: a Gaussian innovation beyond that has odds of
+            // 6e-7 per update).
+            let (lo, hi) = demo.nis_bounds;
+            let score = demo.score;
+            assert!(
+                (lo..=hi).contains(&score.mean_nis),
+                "{engine}: {}",
+                score.mean_nis
+            );
+            let (nu, sigma) = score.worst_bearing;
+            assert!(nu.abs() < 5.0 * sigma, "{engine}: {nu} (σ {sigma})");
+            // Without it every engine sees the crossing's innovation the long way round.
+            let unwrapped = demo.unwrapped.unwrap();
+            let (nu, sigma) = unwrapped.worst_bearing;
+            assert!(nu.abs() > PI, "{engine}: {nu}");
+            if engine == "ukf" {
+                // Its sigma points straddled the cut: σ over 100°, the return all but
+                // ignored, the track kept (within 10 % of the wrapped run's error).
+                assert!(sigma > 100f64.to_radians(), "{sigma}");
+                assert!(
+                    (unwrapped.rms_position / score.rms_position - 1.0).abs() < 0.1,
+                    "{} vs {}",
+                    unwrapped.rms_position,
+                    score.rms_position
+                );
+            } else {
+                // Taken at face value: the track lost ("twenty times", "hundreds of
+                // times its bound", "NOT consistent").
+                assert!(sigma < 1f64.to_radians(), "{engine}: {sigma}");
+                assert!(
+                    unwrapped.rms_position > 20.0 * score.rms_position,
+                    "{engine}"
+                );
+                assert!(unwrapped.mean_nis > 100.0 * hi, "{engine}");
+            }
+        }
+    }
+
+    /// The residual's documented example and the wrap's interval, at exactly ±π.
+    #[test]
+    fn the_bearing_residual_takes_the_short_way() {
+        let radar = RangeBearing {
+            origin: Vector2::zeros(),
+            sigma_range: 2.0,
+            sigma_bearing: 0.01,
+        };
+        let r = radar.residual(
+            &Vector2::new(10.0, 179f64.to_radians()),
+            &Vector2::new(9.0, (-179f64).to_radians()),
+        );
+        assert_eq!(r[0], 1.0);
+        // 358° less a turn: −2°, to the rounding of the degree conversions, of their
+        // sum and of the wrap (each half an ulp of 2π or less).
+        assert!(
+            (r[1] - (-2f64).to_radians()).abs() < 4.0 * f64::EPSILON * TAU,
+            "{r}"
+        );
+        assert_eq!(wrap(PI).to_bits(), PI.to_bits());
+        assert_eq!(wrap(-PI).to_bits(), PI.to_bits());
+        assert_eq!(
+            radar.residual(&Vector2::new(0.0, -PI), &Vector2::new(0.0, PI))[1],
+            0.0
+        );
+    }
 }

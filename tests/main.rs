@@ -9,6 +9,7 @@ mod backends;
 mod bad_input;
 mod config_round_trip;
 mod cuts;
+mod examples;
 mod ins_model;
 mod iterated;
 mod linear_kf;
