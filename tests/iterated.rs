@@ -247,3 +247,51 @@ fn invalid_iteration_settings_and_an_iterated_ukf_are_refused() {
     let e = toml::from_str::<KalmanConfig>("iterated = { max_iteration = 4 }").unwrap_err();
     assert!(e.to_string().contains("max_iteration"), "{e}");
 }
+
+/// RD-08's GPS measures latitude, longitude and height, three of the INS's states: the
+/// iterated engines fly the EKFs' flight to the bit, one iteration per fix.
+#[test]
+fn on_rd08_gps_the_iterated_engines_are_the_ekfs() {
+    use fusekit::run::Recording;
+    use fusekit_models::rd08::{run_flight, Scenario};
+    use fusekit_models::rocket::Rocket;
+    let base = Scenario::default().with_duration_s(5.0);
+    let case = base
+        .sense(base.fly(&Rocket::rd08().unwrap()).unwrap())
+        .unwrap();
+    let gps = base.gps_model();
+    let t_end = case.log.imu.last().unwrap().t;
+    let fly = |engine| {
+        let scenario = base.clone().with_engine(engine);
+        let x0 = scenario.initial_estimate(&case.truth[0]);
+        let mut f = scenario.build_filter_at(x0, case.log.imu[0].t).unwrap();
+        assert_eq!(f.kind(), engine);
+        let gps_fixes = &case.log.gps;
+        run_flight(
+            &mut f,
+            &case.log.imu,
+            gps_fixes,
+            &gps,
+            t_end,
+            Recording::Every(1),
+            &mut (),
+        )
+        .unwrap()
+    };
+    for (plain, iterated) in [
+        (EngineKind::Ekf, EngineKind::Iekf),
+        (EngineKind::Eskf, EngineKind::Ieskf),
+    ] {
+        let (a, b) = (fly(plain), fly(iterated));
+        assert!(b.innovations.len() > 40);
+        assert!(b.innovations.iter().all(|i| i.iterations == 1));
+        let bits = |r: &fusekit_models::rd08::FilterRun| {
+            r.estimates
+                .iter()
+                .flat_map(|e| e.x.iter().chain(e.p.iter()))
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert!(bits(&a) == bits(&b), "{iterated} differs from {plain}");
+    }
+}
