@@ -530,7 +530,7 @@ fn ukf_clamps_an_indefinite_covariance_and_runs_on() {
     // 1e-12·mean(diag), eigenvectors kept.
     let floor = 1e-12 * p0.trace() / 4.0;
     let clamped = {
-        let mut e = eig.clone();
+        let mut e = eig;
         e.eigenvalues.apply(|v| *v = v.max(floor));
         e.recompose()
     };
