@@ -34,10 +34,7 @@ struct Linear;
 
 impl MeasurementModel<2, 2> for Linear {
     fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
-        Vector2::new(
-            x[0].clone() + x[1].clone(),
-            x[0].clone() - x[1].clone() * 3.0,
-        )
+        Vector2::new(x[0] + x[1], x[0] - x[1] * 3.0)
     }
     fn noise(&self) -> SMatrix<f64, 2, 2> {
         SMatrix::from_diagonal_element(0.25)
@@ -50,9 +47,9 @@ struct Ranges;
 
 impl MeasurementModel<2, 2> for Ranges {
     fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
-        let r0 = (x[0].clone() * x[0].clone() + x[1].clone() * x[1].clone()).sqrt();
-        let dx = x[0].clone() - 10.0;
-        let r1 = dx.clone() * dx + x[1].clone() * x[1].clone();
+        let r0 = (x[0] * x[0] + x[1] * x[1]).sqrt();
+        let dx = x[0] - 10.0;
+        let r1 = dx * dx + x[1] * x[1];
         Vector2::new(r0, r1)
     }
     fn noise(&self) -> SMatrix<f64, 2, 2> {

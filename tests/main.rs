@@ -10,6 +10,7 @@ mod bad_input;
 mod config_round_trip;
 mod cuts;
 mod examples;
+mod fixed_lag;
 mod ins_model;
 mod iterated;
 mod linear_kf;

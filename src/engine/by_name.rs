@@ -215,6 +215,10 @@ where
     fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {
         each_engine!(self, f => f.smooth())
     }
+
+    fn forget_before(&mut self, t: f64) {
+        each_engine!(self, f => f.forget_before(t))
+    }
 }
 
 /// The initial covariance a [`FilterBuilder`] hands every engine.

@@ -542,6 +542,10 @@ where
         self.history = on.then(Vec::new);
     }
 
+    fn forget_before(&mut self, t: f64) {
+        super::smoother::forget_before(&mut self.history, t);
+    }
+
     /// The RTS smoother (in the engine's chart: ambient for the EKF, tangent for the ESKF).
     fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {
         let history = self.history.as_deref().unwrap_or(&[]);

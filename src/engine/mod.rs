@@ -5,21 +5,27 @@
 //! - [`Eskf`]: the error-state (multiplicative) EKF: nominal state propagated by the model,
 //!   covariance `D×D` in the tangent space, corrections injected with `⊞`, covariance reset.
 //! - [`Ukf`]: the unscented filter on the manifold (sigma points mapped with `⊞`).
+//! - The iterated EKF and error-state EKF: the first two with [`KalmanConfig::iterated`],
+//!   whose update runs Gauss–Newton to the MAP estimate ([`IteratedUpdate`]).
 //!
 //! - [`Engine`]: any of them, chosen at run time by an [`EngineKind`] (`"ekf"`, `"eskf"`,
-//!   `"ukf"`), built by a [`FilterBuilder`] from one tangent-space `P₀`.
+//!   `"ukf"`, `"iekf"`, `"ieskf"`), built by a [`FilterBuilder`] from one tangent-space `P₀`.
+//! - [`Smoother`]: each engine's fixed-interval smoother (RTS, unscented RTS), and
+//!   [`FixedLag`], any of them smoothed with a fixed lag while it runs.
 //!
-//! The first two are [`Kalman`] with a different *chart* (the coordinates the covariance lives in),
-//! so they share every line of the predict and update. All Jacobians — `Φ`, `G`, `H`, the
-//! reset — come from autodiff through the model and the chart's `⊞`/`⊟`.
+//! The Kalman engines are [`Kalman`] with a different *chart* (the coordinates the covariance
+//! lives in), so they share every line of the predict and update. All Jacobians — `Φ`, `G`,
+//! `H`, the reset — come from autodiff through the model and the chart's `⊞`/`⊟`.
 
 mod by_name;
+mod fixed_lag;
 mod kalman;
 mod linearize;
 mod smoother;
 mod ukf;
 
 pub use by_name::{Engine, EngineKind, FilterBuilder, InitialCovariance};
+pub use fixed_lag::FixedLag;
 pub use kalman::{Ekf, Eskf, Kalman};
 pub use smoother::{PredictRecord, SmoothedEstimate, Smoother};
 pub use ukf::{CholeskyRepair, SigmaPoints, SigmaWeights, Ukf, UkfConfig};

@@ -65,6 +65,24 @@ pub trait Smoother<const N: usize, const D: usize> {
     /// (an ambient `P₀` singular along a quaternion's norm, say: its gains would be
     /// garbage); [`FilterError::InvalidConfig`] when nothing was recorded.
     fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>>;
+
+    /// Drops the recorded predict steps that end at or before `t`, so that
+    /// [`Smoother::smooth`] covers the rest only, from the start of the step that holds `t`
+    /// (a fixed-lag smoother's window, [`super::FixedLag`]). The estimates it then returns
+    /// are the fixed-interval ones at those times: the backward recursion at a step uses
+    /// only the steps after it.
+    fn forget_before(&mut self, t: f64);
+}
+
+/// [`Smoother::forget_before`] on a recorded history.
+pub(crate) fn forget_before<const N: usize, const K: usize>(
+    history: &mut Option<Vec<PredictRecord<N, K>>>,
+    t: f64,
+) {
+    if let Some(h) = history {
+        let k = h.partition_point(|r| r.t1 <= t);
+        h.drain(..k);
+    }
 }
 
 /// The backward recursion in chart `C`; `last` is the filter's final `(t, x, P)`.

@@ -752,6 +752,10 @@ where
         self.history = on.then(Vec::new);
     }
 
+    fn forget_before(&mut self, t: f64) {
+        super::smoother::forget_before(&mut self.history, t);
+    }
+
     /// The unscented RTS smoother (Särkkä 2008), with the recorded sigma-point
     /// cross-covariances.
     fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {

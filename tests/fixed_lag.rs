@@ -1,0 +1,125 @@
+//! The fixed-lag smoother ([`FixedLag`]): at every time `t` its estimate at `t − lag` is
+//! the fixed-interval smoother's of the run stopped at `t`, for every engine, while its
+//! record stays within two lags.
+
+use fusekit::engine::{FixedLag, Smoother};
+use fusekit::{
+    Continuous, EngineKind, Euclidean, Filter, FilterBuilder, MeasurementModel, ProcessModel,
+    ProcessNoise, Scalar,
+};
+use nalgebra::{SMatrix, SVector, Vector1, Vector2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// A constant-velocity body on a line, x = [p, v], driven by an acceleration input.
+#[derive(Clone, Debug)]
+struct Line;
+
+impl ProcessModel<2, 1> for Line {
+    fn derivative<S: Scalar>(
+        &self,
+        x: &SVector<S, 2>,
+        u: &SVector<S, 1>,
+        _t: f64,
+    ) -> SVector<S, 2> {
+        Vector2::new(x[1], u[0])
+    }
+}
+
+/// Its position, σ = 0.3 m.
+struct Position;
+
+impl MeasurementModel<2, 1> for Position {
+    fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 1> {
+        Vector1::new(x[0])
+    }
+    fn noise(&self) -> SMatrix<f64, 1, 1> {
+        SMatrix::<f64, 1, 1>::new(0.09)
+    }
+}
+
+const DT: f64 = 0.05;
+const LAG: f64 = 0.5;
+
+fn builder() -> FilterBuilder<Continuous<Line>, Euclidean, 2, 2, 1> {
+    FilterBuilder::new(Continuous::new(Line), Euclidean)
+        .initial(
+            Vector2::new(0.0, 1.0),
+            SMatrix::from_diagonal(&Vector2::new(1.0, 0.25)),
+        )
+        .noise(ProcessNoise::from_inputs(SMatrix::<f64, 1, 1>::new(0.04)))
+}
+
+fn bits(e: &fusekit::SmoothedEstimate<2, 2>) -> Vec<u64> {
+    e.x.iter()
+        .chain(e.p.iter())
+        .chain([&e.t])
+        .map(|v| v.to_bits())
+        .collect()
+}
+
+#[test]
+fn the_lagged_estimate_is_the_fixed_interval_smoothers_of_the_run_so_far() {
+    for kind in [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf] {
+        let mut full = builder().smoothing(true).build(kind).unwrap();
+        let mut lagged = FixedLag::new(builder().build(kind).unwrap(), LAG).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut noise = || -> f64 { StandardNormal.sample(&mut rng) };
+        let steps_per_lag = (LAG / DT).round() as usize;
+        let mut compared = 0;
+        for k in 1..=400 {
+            let u = Vector1::new(0.2 * noise());
+            full.predict(&u, DT).unwrap();
+            lagged.predict(&u, DT).unwrap();
+            // Position fixes at every other step: some lagged times fall between them.
+            if k % 2 == 0 {
+                let z = Vector1::new(k as f64 * DT + 0.3 * noise());
+                full.update(&Position, &z).unwrap();
+                lagged.update(&Position, &z).unwrap();
+            }
+            let window = lagged.window().unwrap();
+            // One to two lags of record (and the current estimate): memory bounded by the lag.
+            assert!(
+                window.len() <= 2 * steps_per_lag + 2,
+                "{kind} step {k}: {}",
+                window.len()
+            );
+            let got = lagged.lagged().unwrap();
+            if k < steps_per_lag {
+                assert!(got.is_none(), "{kind} step {k}: a lag has not passed");
+                continue;
+            }
+            let got = got.expect("a lag has passed");
+            assert!(
+                (got.t - (k - steps_per_lag) as f64 * DT).abs() < 1e-9,
+                "{kind} {}",
+                got.t
+            );
+            // Every 23rd step: the whole run smoothed, against the lagged estimate — the
+            // same backward recursion from the same final estimate over the same steps,
+            // hence the same bits.
+            if k % 23 == 0 {
+                let smoothed = full.smooth().unwrap();
+                let at = smoothed
+                    .iter()
+                    .find(|e| (e.t - got.t).abs() < 1e-12)
+                    .expect("the lagged time is a step of the run");
+                assert_eq!(bits(at), bits(&got), "{kind} at step {k}");
+                compared += 1;
+            }
+        }
+        assert!(compared >= 15, "{kind}: {compared} comparisons");
+        // The lagged estimate is a smoothed one: tighter than the filter was at that time.
+        let last = lagged.lagged().unwrap().unwrap();
+        assert!(last.p[(0, 0)] < lagged.covariance()[(0, 0)]);
+    }
+}
+
+#[test]
+fn a_lag_that_is_not_positive_and_finite_is_refused() {
+    for lag in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let e = FixedLag::new(builder().ekf().unwrap(), lag).unwrap_err();
+        assert!(e.to_string().contains("fixed lag"), "{e}");
+    }
+}
