@@ -106,12 +106,15 @@ fn gps_fusion_beats_the_unaided_ins_and_bounds_altitude() {
         "fused horizontal RMS {fused_rms} m vs raw GPS {gps_rms} m"
     );
 
-    // Innovations are consistent with their covariance on this run.
+    // Innovations are consistent with their covariance on this run: a consistent filter's
+    // innovations are white, so the mean NIS of its N accepted fixes is χ²(3N)/N, inside
+    // the two-sided 95 % bounds (N = 516: [2.79, 3.21]) — the claim docs/rd08.md makes
+    // for seed 1.
     let (lo, hi) = fused.nis_bounds.unwrap();
     let nis = fused.mean_nis.unwrap();
     assert!(
-        nis > 0.8 * lo && nis < 1.2 * hi,
-        "mean NIS {nis} outside [{lo}, {hi}] ± 20 %"
+        (lo..=hi).contains(&nis),
+        "mean NIS {nis} outside its 95 % bounds [{lo}, {hi}]"
     );
 }
 
