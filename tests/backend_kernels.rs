@@ -4,11 +4,26 @@
 //! scratch reused between kernels of different shapes would show.
 
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{DMatrix, SMatrix, SVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 const K: usize = 15;
+
+/// Two correct implementations of a kernel differ only in the order of their floating-point
+/// operations. A length-K sum is exact to K·ε of the magnitudes it adds; each result here is
+/// at most three such sums deep (the Joseph form (I − KH) P̄ (I − KH)ᵀ + K R Kᵀ) or a
+/// factorisation or solve of backward error K·ε, on well-conditioned inputs (κ < 100,
+/// asserted in `round`), so two implementations agree to 2·3·K·ε ≈ 2e-14 of a
+/// result's largest entry. An f32 step is off by 1e-7, a dropped term or the wrong triangle
+/// by O(1).
+const TOLERANCE: f64 = 6.0 * K as f64 * f64::EPSILON;
+
+/// The ratio of the largest to the smallest eigenvalue of a symmetric positive definite `m`.
+fn condition<const R: usize>(m: &SMatrix<f64, R, R>) -> f64 {
+    let e = DMatrix::from_column_slice(R, R, m.as_slice()).symmetric_eigenvalues();
+    e.max() / e.min()
+}
 
 fn random<const R: usize, const C: usize>(rng: &mut ChaCha8Rng) -> SMatrix<f64, R, C> {
     SMatrix::from_fn(|_, _| rng.random_range(-1.0..1.0))
@@ -35,6 +50,7 @@ fn round<B: Backend, const M: usize, const L: usize>(b: &mut B, seed: u64) -> Ve
     let mut pp = SMatrix::<f64, K, K>::zeros();
     b.propagate(&phi, &p, &q, &mut pp);
     let (ph, s) = b.innovation(&h, &pp, &r);
+    assert!(condition(&pp) < 100.0 && condition(&s) < 100.0);
     let (nis, gain) = b.gain(&s, &ph, &nu).expect("S is positive definite");
     let joseph = b.joseph(&gain, &h, &pp, &r);
     let standard = b.standard(&gain, &ph, &pp);
@@ -77,6 +93,7 @@ const NAMES: [&str; 12] = [
 
 fn agree<B: Backend>(mut b: B) {
     let mut fixed = NalgebraFixed;
+    let mut worst = 0.0f64;
     // Alternate measurement sizes on one backend instance: 3 (GPS), 1, 3 again.
     for seed in 0..3 {
         let (want, got) = match seed % 2 {
@@ -98,13 +115,19 @@ fn agree<B: Backend>(mut b: B) {
                 .map(|(x, y)| (x - y).abs())
                 .fold(0.0, f64::max)
                 / scale;
+            worst = worst.max(d);
             assert!(
-                d < 1e-12,
+                d < TOLERANCE,
                 "{} {name} (seed {seed}): relative difference {d:.2e}",
                 B::NAME
             );
         }
     }
+    println!(
+        "{}: worst relative difference {worst:.1e} ({:.1} ε; tolerance {TOLERANCE:.1e})",
+        B::NAME,
+        worst / f64::EPSILON
+    );
 }
 
 #[test]
