@@ -2,8 +2,8 @@
 //! biases drawn per run), every engine with its smoother. Two starts, their ANEES recorded
 //! rather than hidden (`cargo test --test integration rd08_montecarlo -- --nocapture` prints them):
 //! - the paper's cold start at ignition (navigation states from the truth, biases zero):
-//!   every engine is overconfident — time-averaged ANEES ≈ 140–155 here (220–231 over 100
-//!   runs) against 15, while each 3-state block alone is within 3–5.4 of its 3: the excess
+//!   every engine is overconfident — time-averaged ANEES ≈ 138–162 here (205–224 over 100
+//!   runs) against 15, while each 3-state block alone is within 3.0–5.5 of its 3: the excess
 //!   sits in the attitude/bias cross-covariances, learnt while the attitude error is several
 //!   degrees, far outside the linearisation's small-angle regime;
 //! - a 30 s pad alignment (zero velocity and rate, a survey with drawn errors): ANEES
@@ -139,11 +139,15 @@ fn alignment_lowers_the_anees_and_the_errors() {
             a.anees,
             c.anees
         );
-        // The cold start's overconfidence sits in the cross-covariances: every 3-state
-        // block is far closer to its 3 than the whole state to its 15.
-        let worst_block = c.block_anees.iter().copied().fold(0.0, f64::max);
+        // The cold start's overconfidence sits in the cross-covariances. Were P too small by
+        // a factor c throughout, every 3-state block's ANEES would be 3c and the whole
+        // state's 15c: the blocks' excesses over 3 would add up to the whole state's excess
+        // over 15. Were only the cross-covariances wrong, they would add up to nothing.
+        // The claim is that at least nine tenths of the excess is in the cross terms (the
+        // blocks carry 1–3 % of it here, 2–5 % over 100 runs).
+        let block_excess: f64 = c.block_anees.iter().map(|b| (b - 3.0).max(0.0)).sum();
         assert!(
-            worst_block / 3.0 < c.anees / NE as f64,
+            block_excess < 0.1 * (c.anees - NE as f64),
             "{f}: block ANEES {:?} vs {}",
             c.block_anees,
             c.anees
