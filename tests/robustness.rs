@@ -6,6 +6,7 @@
 use std::sync::OnceLock;
 use std::time::Instant;
 
+use fusekit::manifold::{quat_normalize, quat_to_dcm};
 use fusekit::run::Recording;
 use fusekit::{Filter, KalmanConfig};
 use fusekit_models::earth::{earth_rate_ned, euler_to_quat, normal_gravity, radii};
@@ -13,8 +14,8 @@ use fusekit_models::ins::{NE, NX};
 use fusekit_models::io::{self, parse_gps, parse_imu, parse_truth, IoError, ReadOptions};
 use fusekit_models::rd08::{run_flight, truth_states, FilterRun, InsEngine, Rd08Case, Scenario};
 use fusekit_models::rocket::{Rocket, TruthSample};
-use fusekit_models::sensors::{simulate_sensors, GpsFix, SensorConfig};
-use nalgebra::{SMatrix, Vector3, Vector4};
+use fusekit_models::sensors::{simulate_sensors, GpsFix, ImuSample, SensorConfig};
+use nalgebra::{Matrix3, SMatrix, Vector3, Vector4};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -266,6 +267,41 @@ fn position_sigma_m(run: &FilterRun, k: usize) -> f64 {
     (n * n + east * east + e.p[(5, 5)]).sqrt()
 }
 
+/// Position 1σ (m) at `k1` of the first-order free-inertial error model, propagated from the
+/// covariance of the estimate at `k0` along the estimates and the IMU's interval means:
+/// δṗ = δv, δv̇ = −Ĉ [f̂×] δθ − Ĉ δb_a, δθ̇ = −[ω̂×] δθ − δb_g (the attitude error a body-frame
+/// rotation vector, the biases constant), with Φ = I + A Δt per IMU step. It leaves out the
+/// Earth and transport rates, the height gradient of gravity and the process noise.
+fn free_inertial_sigma_m(run: &FilterRun, imu: &[ImuSample], k0: usize, k1: usize) -> f64 {
+    let e = &run.estimates[k0];
+    let (rn, rm) = radii(e.x[3]);
+    let mut to_metres = SMatrix::<f64, NE, NE>::identity();
+    to_metres[(3, 3)] = rm + e.x[5];
+    to_metres[(4, 4)] = (rn + e.x[5]) * e.x[3].cos();
+    to_metres[(5, 5)] = -1.0;
+    let mut p = to_metres * e.p * to_metres.transpose();
+    for k in k0..k1 {
+        let x = &run.estimates[k].x;
+        assert!((imu[k].t - run.estimates[k].t).abs() < 1e-9);
+        let c = quat_to_dcm(&quat_normalize(&Vector4::new(x[6], x[7], x[8], x[9])));
+        let f = (imu[k].accel + imu[k + 1].accel) * 0.5 - Vector3::new(x[13], x[14], x[15]);
+        let w = (imu[k].gyro + imu[k + 1].gyro) * 0.5 - Vector3::new(x[10], x[11], x[12]);
+        let mut a = SMatrix::<f64, NE, NE>::zeros();
+        a.fixed_view_mut::<3, 3>(0, 6)
+            .copy_from(&(-c * f.cross_matrix()));
+        a.fixed_view_mut::<3, 3>(0, 12).copy_from(&(-c));
+        a.fixed_view_mut::<3, 3>(3, 0)
+            .copy_from(&Matrix3::identity());
+        a.fixed_view_mut::<3, 3>(6, 6)
+            .copy_from(&(-w.cross_matrix()));
+        a.fixed_view_mut::<3, 3>(6, 9)
+            .copy_from(&(-Matrix3::identity()));
+        let phi = SMatrix::<f64, NE, NE>::identity() + a * (imu[k + 1].t - imu[k].t);
+        p = phi * p * phi.transpose();
+    }
+    (p[(3, 3)] + p[(4, 4)] + p[(5, 5)]).sqrt()
+}
+
 #[test]
 fn gps_outage_coasts_on_the_imu_and_reconverges() {
     let (start, end) = (10.0, 20.0); // during the ascent (apogee ≈ 26 s)
@@ -288,6 +324,7 @@ fn gps_outage_coasts_on_the_imu_and_reconverges() {
         "σ must grow while coasting"
     );
     let growth = sigmas[sigmas.len() - 1] / sigmas[0];
+    let predicted = free_inertial_sigma_m(&run, &case.log.imu, k0, k1);
     // Error during the outage stays inside its 3σ (the IMU carries the solution).
     let error = |k: usize| {
         let (e, x) = (&run.estimates[k], &case.truth[k]);
@@ -316,14 +353,25 @@ fn gps_outage_coasts_on_the_imu_and_reconverges() {
     let reconverged = run.estimates[first_settled].t - end;
     let final_ratio = ratio(run.estimates.len() - 1);
     println!(
-        "10 s outage at {start}–{end} s: position σ {:.1} m → {:.1} m (×{growth:.1}); worst |error|/σ during it {worst_ratio:.2}; σ within 25 % of the clean run's and error inside 3σ from {reconverged:.2} s after the outage on (σ ratio at the end {final_ratio:.2}); whole-run position RMS {:.2} m",
+        "10 s outage at {start}–{end} s: position σ {:.1} m → {:.1} m (×{growth:.1}; the free-inertial error model: {predicted:.2} m, ratio {:.5}); worst |error|/σ during it {worst_ratio:.2}; σ within 25 % of the clean run's and error inside 3σ from {reconverged:.2} s after the outage on (σ ratio at the end {final_ratio:.2}); whole-run position RMS {:.2} m",
         sigmas[0],
         sigmas[sigmas.len() - 1],
+        sigmas[sigmas.len() - 1] / predicted,
         metrics.position.rms_norm()
     );
-    assert!(growth > 2.0, "σ grew only ×{growth}");
+    // The growth is the free-inertial error model's, up to what that model leaves out over
+    // the 10 s: the Coriolis and Earth-rate couplings (2Ω·T = 1.5e-3 of the errors they
+    // act on), the transport rate (v/R·T < 4e-4), the height gradient of gravity
+    // (g/R·T² = 1.5e-4) and the process noise (< 0.2 m in quadrature with 87 m).
+    assert!(
+        (sigmas[sigmas.len() - 1] / predicted - 1.0).abs() < 3e-3,
+        "σ grew ×{growth} to {} m; the free-inertial error model gives {predicted} m",
+        sigmas[sigmas.len() - 1]
+    );
     assert!(worst_ratio < 3.0);
-    assert!(reconverged < 5.0, "reconverged after {reconverged} s");
+    // docs/cli.md: back within 25 % of the uninterrupted σ 2 s after the outage (to the
+    // second it quotes).
+    assert!(reconverged < 2.5, "reconverged after {reconverged} s");
     // And the estimate itself is back: error at the end inside 3σ.
     let k = run.estimates.len() - 1;
     let err = metrics.position.last.norm();
