@@ -24,19 +24,136 @@ fn quat_ned_to_ecef_matches_the_dcm() {
     }
 }
 
-/// The paper reports apogee "≈ 3 km" at "≈ 26 s" and the vehicle file was tuned to that.
-/// The tolerances (±10 % in height, ±3 s) allow for modelling choices the paper does not
-/// fix (damping model, rail-exit handling, nose CP) but not for physics errors: a wrong
-/// reference area (d² instead of πr², +27 % drag), a missing gravity term or a mass-flow
-/// error each move the apogee by several hundred metres.
+/// The paper reports apogee "around 3 km after 26 s of flight" and the vehicle file was
+/// tuned to it. Those figures are rounded (3 km to one significant figure, 26 s to the
+/// second) and the paper's vehicle data are unpublished, so this checks the tuning: the time
+/// to the paper's precision, the height to ±10 %. It cannot see a physics error of a few per
+/// cent — a reference area of d² instead of πr² (+27 % drag) lowers the apogee by 118 m —
+/// which [`six_dof_matches_the_pitch_plane_model`] does.
 #[test]
 fn apogee_and_its_time_match_the_paper() {
     let apo = flight().apogee().unwrap();
     assert!((apo.height_above_pad - 3000.0).abs() < 300.0, "{apo:?}");
-    assert!((apo.t - 26.0).abs() < 3.0, "{apo:?}");
+    assert!((apo.t - 26.0).abs() < 0.5, "{apo:?}");
     // At apogee the vertical velocity vanishes.
     let s = flight().samples.iter().find(|s| s.t == apo.t).unwrap();
     assert!(s.v_ned[2].abs() < 0.1, "vD at apogee {}", s.v_ned[2]);
+}
+
+/// The flight in the vertical plane of the rail, integrated apart from the 6-DOF's ECEF
+/// equations, quaternions and geodetic conversions: a rigid body in a flat, non-rotating
+/// frame (x along the rail's azimuth, z up) under height-dependent normal gravity, with the
+/// same thrust, mass properties, atmosphere and normal force, pitch damping and jet damping
+/// ([`AeroModel::loads`]), but its own axial drag ½ρV²·C_D(M)·πr² from the airframe radius
+/// and its own rail. Returns (t, height above the pad, pitch rate q) every 10 ms to `t_end`.
+fn pitch_plane(rk: &Rocket, t_end: f64) -> Vec<(f64, f64, f64)> {
+    type State = nalgebra::SVector<f64, 6>; // x, z, ẋ, ż, pitch θ, q
+    let v = rk.vehicle();
+    let (lat, pad) = (v.site.latitude_deg.to_radians(), v.site.height_m);
+    let elevation = v.site.rail_elevation_deg.to_radians();
+    let area = std::f64::consts::PI * v.airframe.radius_m.powi(2);
+    let derivative = |t: f64, s: &State, on_rail: bool| {
+        let mp = rk.mass_properties(t);
+        let (theta, q) = (s[4], s[5]);
+        // Body x (nose) and z (belly) in the plane.
+        let x_b = Vector3::new(theta.cos(), theta.sin(), 0.0);
+        let z_b = Vector3::new(theta.sin(), -theta.cos(), 0.0);
+        let vel = Vector3::new(s[2], s[3], 0.0);
+        let air = crate::atmosphere::isa(pad + s[1]).unwrap();
+        let v_b = Vector3::new(vel.dot(&x_b), 0.0, vel.dot(&z_b));
+        let rate = Vector3::new(0.0, if on_rail { 0.0 } else { q }, 0.0);
+        let loads = rk
+            .aero()
+            .loads(&v_b, &rate, air.density, air.speed_of_sound, mp.cg);
+        let speed = vel.norm();
+        let drag = 0.5 * air.density * area * rk.aero().cd(speed / air.speed_of_sound) * speed;
+        let axial = rk.thrust_curve().thrust(t) - drag * v_b[0];
+        let gravity = Vector3::new(0.0, -normal_gravity(lat, pad + s[1]), 0.0);
+        let mut a = (x_b * axial + z_b * loads.force[2]) / mp.mass + gravity;
+        let mut d = State::zeros();
+        if on_rail {
+            let along = x_b.dot(&a);
+            a = x_b
+                * if vel.dot(&x_b) <= 0.0 {
+                    along.max(0.0)
+                } else {
+                    along
+                };
+        } else {
+            let jet = -mp.mass_rate.abs() * (mp.cg - v.motor.nozzle_at_m).powi(2) * q;
+            d[4] = q;
+            d[5] = (loads.moment[1] + jet - mp.inertia_lateral_rate * q) / mp.inertia_lateral;
+        }
+        d[0] = s[2];
+        d[1] = s[3];
+        d[2] = a[0];
+        d[3] = a[1];
+        d
+    };
+    let dt = 1e-3;
+    let mut s = State::zeros();
+    s[4] = elevation;
+    let mut on_rail = true;
+    let mut out = vec![(0.0, 0.0, 0.0)];
+    for k in 1..=(t_end / dt).round() as usize {
+        let t = (k - 1) as f64 * dt;
+        let k1 = derivative(t, &s, on_rail);
+        let k2 = derivative(t + dt / 2.0, &(s + k1 * (dt / 2.0)), on_rail);
+        let k3 = derivative(t + dt / 2.0, &(s + k2 * (dt / 2.0)), on_rail);
+        let k4 = derivative(t + dt, &(s + k3 * dt), on_rail);
+        s += (k1 + (k2 + k3) * 2.0 + k4) * (dt / 6.0);
+        if on_rail && s[0] * elevation.cos() + s[1] * elevation.sin() >= v.site.rail_length_m {
+            on_rail = false;
+        }
+        if k % 10 == 0 {
+            out.push((k as f64 * dt, s[1], s[5]));
+        }
+    }
+    out
+}
+
+/// The 6-DOF against [`pitch_plane`]: what the plane leaves out is the Earth's rotation and
+/// curvature. Coriolis deflects the rising rocket by at most Δv = 2Ω ∫|v| dt ≈ 0.45 m/s up
+/// to apogee (mostly westward, across the plane), which bounds the apogee's difference by
+/// 2Ω ∫|v|(t_apo − t) dt ≈ 8 m (as if it all acted upward), its time by Δv/g plus one
+/// output interval, and the peak pitch rate — the velocity's turn rate g/V at apogee,
+/// amplified by the weathercock response — by 1.2·Δv/V ≈ 2.4 % (the peak goes as V^−1.1
+/// here: 27 % more drag in the plane model gives −3.9 % in V and +4.4 % in q). Curvature
+/// adds x²/2R ≈ 3 cm. A d² reference area (+27 % drag) moves the apogee by −118 m and the
+/// peak rate by +4.4 %; 3 % more drag moves the apogee by −14 m.
+#[test]
+fn six_dof_matches_the_pitch_plane_model() {
+    const EARTH_RATE: f64 = 7.292115e-5;
+    let tr = flight();
+    let apo = tr.apogee().unwrap();
+    let plane = pitch_plane(&rocket(), 35.0);
+    let (mut dv, mut dh) = (0.0, 0.0);
+    for w in tr.samples.windows(2).take_while(|w| w[1].t <= apo.t) {
+        let (speed, dt) = (
+            0.5 * (w[0].v_ned.norm() + w[1].v_ned.norm()),
+            w[1].t - w[0].t,
+        );
+        dv += 2.0 * EARTH_RATE * speed * dt;
+        dh += 2.0 * EARTH_RATE * speed * (apo.t - 0.5 * (w[0].t + w[1].t)) * dt;
+    }
+    let plane_apo = plane
+        .iter()
+        .fold(plane[0], |m, p| if p.1 > m.1 { *p } else { m });
+    let s = tr.samples.iter().find(|s| s.t == apo.t).unwrap();
+    let dt = dv / normal_gravity(s.lat, s.h) + 0.01;
+    let plane_q = plane.iter().map(|p| p.2.abs()).fold(0.0, f64::max);
+    let (q, v_apo) = (tr.max_abs_pitch_rate(), s.v_ned.norm());
+    println!(
+        "6-DOF: apogee {:.2} m at {:.2} s, max |q| {q:.4} rad/s; pitch plane: {:.2} m at {:.2} s, {plane_q:.4} rad/s; bounds ±{dh:.2} m, ±{dt:.3} s, ±{:.1} %",
+        apo.height_above_pad,
+        apo.t,
+        plane_apo.1,
+        plane_apo.0,
+        120.0 * dv / v_apo
+    );
+    assert!((apo.height_above_pad - plane_apo.1).abs() < dh);
+    assert!((apo.t - plane_apo.0).abs() < dt);
+    assert!((q / plane_q - 1.0).abs() < 1.2 * dv / v_apo);
 }
 
 #[test]
@@ -49,9 +166,9 @@ fn no_roll_and_pitch_over_at_apogee() {
         "max |p| {}",
         tr.max_abs_roll_rate()
     );
-    // Weathercocking as the velocity turns over: the paper shows ≈ −0.47 rad/s.
+    // Weathercocking as the velocity turns over: the paper shows ≈ −0.47 rad/s for its
+    // (unpublished) vehicle; this one's peak is pinned by the pitch-plane model above.
     let qmax = tr.max_abs_pitch_rate();
-    assert!((0.1..1.0).contains(&qmax), "max |q| {qmax}");
     let qmin = tr.min_pitch_rate().unwrap();
     let apo = tr.apogee().unwrap();
     assert!(qmin.omega_nb[1] < -0.1, "pitch-over is nose down");
