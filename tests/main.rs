@@ -16,6 +16,7 @@ mod iterated;
 mod linear_kf;
 mod montecarlo;
 mod pad;
+mod particle;
 mod rd08;
 mod rd08_montecarlo;
 mod robustness;

@@ -6,6 +6,7 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
+use super::particle::{ParticleConfig, ParticleFilter};
 use super::smoother::{SmoothedEstimate, Smoother};
 use super::ukf::{CholeskyRepair, SigmaPoints, Ukf, UkfConfig};
 use super::{Ekf, Eskf, Filter, Gate, Innovation, IteratedUpdate, KalmanConfig, ProcessNoise};
@@ -273,6 +274,7 @@ pub struct FilterBuilder<P, Sp, const N: usize, const D: usize, const U: usize> 
     kalman: KalmanConfig,
     sigma_points: SigmaPoints,
     repair: CholeskyRepair,
+    particles: ParticleConfig,
     record_history: bool,
 }
 
@@ -291,6 +293,7 @@ impl<P, Sp, const N: usize, const D: usize, const U: usize> FilterBuilder<P, Sp,
             kalman: KalmanConfig::default(),
             sigma_points: SigmaPoints::default(),
             repair: CholeskyRepair::default(),
+            particles: ParticleConfig::default(),
             record_history: false,
         }
     }
@@ -337,6 +340,12 @@ impl<P, Sp, const N: usize, const D: usize, const U: usize> FilterBuilder<P, Sp,
     /// The UKF's Cholesky repair policy.
     pub fn repair(mut self, repair: CholeskyRepair) -> Self {
         self.repair = repair;
+        self
+    }
+
+    /// The particle filter's settings.
+    pub fn particle_config(mut self, config: ParticleConfig) -> Self {
+        self.particles = config;
         self
     }
 
@@ -428,6 +437,19 @@ where
         })?;
         f.record_history(self.record_history);
         Ok(f)
+    }
+
+    /// The bootstrap particle filter, its particles drawn from `N(x̂₀, P₀)` with the
+    /// settings' seed.
+    pub fn particle(&self) -> Result<ParticleFilter<P, Sp, N, D, U>>
+    where
+        P: Sync,
+        Sp: Sync,
+    {
+        let (x0, p0, noise) = self.parts()?;
+        let p0 = self.tangent_p0(&x0, p0)?;
+        let (prop, space) = (self.propagator.clone(), self.space.clone());
+        ParticleFilter::new(prop, space, x0, p0, noise, self.t0, self.particles)
     }
 
     /// The engine named by `kind`. The iterated engines take the policy's
