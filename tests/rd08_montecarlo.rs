@@ -16,7 +16,7 @@
 //! cold start it can: docs/rd08.md says why);
 //! the pad lowers every engine's ANEES and at least halves its velocity and attitude
 //! errors; the cold start's blocks are near consistent while the whole state is not and
-//! most of its steps are outside their bounds; the ANIS stays within 10 % of 3.
+//! most of its steps are outside their bounds; the ANIS stays within 3.29 σ of 3 (99.9 %).
 
 use std::sync::OnceLock;
 
@@ -158,10 +158,17 @@ fn alignment_lowers_the_anees_and_the_errors() {
             "{f}: {} of the steps inside",
             c.anees_inside
         );
-        // The innovations stay consistent either way: NIS is what the filter sees.
+        // The innovations stay consistent either way: NIS is what the filter sees. Six
+        // such checks at 95 % would fail one seed in four; at 99.9 % (3.29 σ of the mean,
+        // σ read off the report's two-sided 95 % bounds, 1.96 σ each side) one in 170.
         for r in [c, a] {
             let anis = r.anis.unwrap();
-            assert!((anis / 3.0 - 1.0).abs() < 0.1, "{f}: ANIS {anis}");
+            let (lo, hi) = r.anis_bounds.unwrap();
+            let sigma = (hi - lo) / (2.0 * 1.96);
+            assert!(
+                (anis - 3.0).abs() < 3.29 * sigma,
+                "{f}: ANIS {anis} (95 % bounds [{lo:.3}, {hi:.3}])"
+            );
         }
         // Alignment is worth it: velocity and attitude errors at least halved.
         assert!(a.position_rms < c.position_rms, "{f}: position");
