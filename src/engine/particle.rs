@@ -263,10 +263,15 @@ where
                 let (_, cov) = self.moments();
                 // Silverman's rule for a Gaussian kernel in D dimensions.
                 let h = scale * (4.0 / (n as f64 * (D as f64 + 2.0))).powf(1.0 / (D as f64 + 4.0));
-                Some(factor(
-                    &(cov * (h * h)),
-                    "particle covariance (regularisation)",
-                )?)
+                // A square root that exists for a singular covariance too (all the weight on
+                // a few particles): `V √max(Λ, 0)`, the kernel flat along what they share.
+                let scaled = cov * (h * h);
+                let eigen = nalgebra::DMatrix::from_column_slice(D, D, scaled.as_slice())
+                    .symmetric_eigen();
+                let root = eigen.eigenvalues.map(|v| v.max(0.0).sqrt());
+                let l = eigen.eigenvectors * nalgebra::DMatrix::from_diagonal(&root);
+                check_finite("particle covariance (regularisation)", l.as_slice())?;
+                Some(SMatrix::<f64, D, D>::from_column_slice(l.as_slice()))
             }
             None => None,
         };
