@@ -7,7 +7,8 @@
 //!   update of the EKF, the error-state EKF and the UKF on the 16-state INS of
 //!   `fusekit-models`, per backend;
 //! - `rd08_flight`: a whole RD-08 flight (the default scenario, 100 Hz IMU, 10 Hz GPS)
-//!   filtered by the EKF and by the UKF, single-threaded, through the runner
+//!   filtered by the EKF and by the UKF (and, unrecorded, by the ESKF and the iterated
+//!   EKFs), single-threaded, through the runner
 //!   (`run_flight`) with every estimate recorded (`Recording::Every(1)`) and with the final
 //!   one only (`Recording::Final`: the filtering alone), beside a hand-written loop making
 //!   the same filter calls (`…_hand_loop`: what the runner's bookkeeping is measured
@@ -339,6 +340,13 @@ fn rd08_flight(c: &mut Criterion, ins: &Ins16) {
         g.bench_function(BenchmarkId::new(format!("{name}_hand_loop"), &label), |b| {
             b.iter(|| by_hand(kind))
         });
+    }
+    // The other engines on the same flight, the filtering alone.
+    for kind in [EngineKind::Eskf, EngineKind::Iekf, EngineKind::Ieskf] {
+        g.bench_function(
+            BenchmarkId::new(format!("{}_unrecorded", kind.name()), &label),
+            |b| b.iter(|| flight(kind, Recording::Final)),
+        );
     }
     g.finish();
 }

@@ -266,8 +266,8 @@ where
                 // A square root that exists for a singular covariance too (all the weight on
                 // a few particles): `V √max(Λ, 0)`, the kernel flat along what they share.
                 let scaled = cov * (h * h);
-                let eigen = nalgebra::DMatrix::from_column_slice(D, D, scaled.as_slice())
-                    .symmetric_eigen();
+                let eigen =
+                    nalgebra::DMatrix::from_column_slice(D, D, scaled.as_slice()).symmetric_eigen();
                 let root = eigen.eigenvalues.map(|v| v.max(0.0).sqrt());
                 let l = eigen.eigenvectors * nalgebra::DMatrix::from_diagonal(&root);
                 check_finite("particle covariance (regularisation)", l.as_slice())?;
