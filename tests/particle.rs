@@ -223,3 +223,29 @@ fn invalid_settings_are_refused() {
         assert!(e.to_string().contains(what), "{e}");
     }
 }
+
+/// A fix a thousand times more precise than the cloud leaves one particle with the weight:
+/// the regularisation kernel is then flat along the directions the survivors share, and
+/// the filter runs on.
+#[test]
+fn regularisation_survives_a_degenerate_cloud() {
+    struct Sharp;
+    impl MeasurementModel<2, 1> for Sharp {
+        fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 1> {
+            Vector1::new(x[0])
+        }
+        fn noise(&self) -> SMatrix<f64, 1, 1> {
+            SMatrix::<f64, 1, 1>::new(1e-6)
+        }
+    }
+    let mut pf = particle(
+        ParticleConfig::default()
+            .with_particles(200)
+            .with_regularization(Some(1.0)),
+    );
+    pf.predict(&Vector1::new(0.0), DT).unwrap();
+    pf.update(&Sharp, &Vector1::new(0.3)).unwrap();
+    assert_eq!(pf.resamples(), 1);
+    assert!(pf.covariance().iter().all(|v| v.is_finite()));
+    fly(&mut pf);
+}
