@@ -58,6 +58,7 @@ impl ImuTruth for TruthSample {
 /// `{ kind = "fixed", gyro = [..], accel = [..] }`; any other key is an error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", from = "BiasModelFile")]
+#[non_exhaustive]
 pub enum BiasModel {
     /// The paper's choice: `+k σ` on every axis (`k` = [`SensorConfig::bias_sigma_multiple`]).
     PlusSigmaMultiple,

@@ -37,6 +37,7 @@ pub type InsEngine = fusekit::Engine<Continuous<Ins>, InsSpace, NX, NE, NU>;
 /// Which process-noise scaling of eq. 29 to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum QVariant {
     /// `Q = C W Cᵀ ΔT²`: consistent with per-sample IMU variances (erratum 3).
     #[default]
@@ -57,6 +58,7 @@ impl QVariant {
 /// How the initial estimate is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum InitialEstimate {
     /// The paper's start: velocity, position and attitude from Table 1 (the true state at
     /// ignition), sensor biases estimated as zero (the true biases are the sensors' 5σ).
