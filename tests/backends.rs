@@ -17,6 +17,7 @@
 //! factor (structural zeros stay exact) and its sigma-point mean settles to 1e-12 of the
 //! spread.
 
+use crate::common::rd08::case;
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
 use fusekit::engine::{CovarianceUpdate, KalmanConfig, Ukf, UkfConfig};
 use fusekit::manifold::chart_jacobian;
@@ -25,7 +26,6 @@ use fusekit::{Continuous, Euclidean, Filter};
 use fusekit::{Engine, EngineKind};
 use fusekit_models::ins::{Ins, InsSpace, NE, NX};
 use fusekit_models::rd08::{run_flight, FilterRun, Rd08Case, Scenario};
-use fusekit_models::rocket::Rocket;
 use nalgebra::SMatrix;
 
 const TOL: f64 = 1e-9;
@@ -39,11 +39,6 @@ const UKF_STATE_TOL: f64 = 2e-9;
 
 fn scenario() -> Scenario {
     Scenario::default().with_duration_s(20.0)
-}
-
-fn case(scenario: &Scenario) -> Rd08Case {
-    let flight = scenario.fly(&Rocket::rd08().unwrap()).unwrap();
-    scenario.sense(flight).unwrap()
 }
 
 /// `|a − b| ≤ TOL·max(|a|, |b|, floor)`; the floor is the scale of the quantity (so that
@@ -155,21 +150,21 @@ fn run_engine<B: Backend>(scenario: &Scenario, case: &Rd08Case, backend: B) -> F
 
 fn kalman_agrees(engine: EngineKind) {
     let scenario = scenario().with_engine(engine);
-    let case = case(&scenario);
-    let reference = run_engine(&scenario, &case, NalgebraFixed);
+    let case = case(scenario.duration_s);
+    let reference = run_engine(&scenario, case, NalgebraFixed);
     assert!(reference.innovations.len() > 100);
     let label = format!("{engine:?}");
     let at_the_instant = engine != EngineKind::Ukf;
     assert_same(
         &format!("{label} nalgebra-dynamic"),
         &reference,
-        &run_engine(&scenario, &case, NalgebraDynamic::default()),
+        &run_engine(&scenario, case, NalgebraDynamic::default()),
         at_the_instant,
     );
     assert_same(
         &format!("{label} faer"),
         &reference,
-        &run_engine(&scenario, &case, Faer::default()),
+        &run_engine(&scenario, case, Faer::default()),
         at_the_instant,
     );
 }
@@ -194,7 +189,7 @@ fn ukf_gives_the_same_answers_on_every_backend() {
 #[test]
 fn backend_scratch_is_not_serialised() {
     let scenario = scenario();
-    let x0 = scenario.initial_estimate(&case(&scenario).truth[0]);
+    let x0 = scenario.initial_estimate(&case(scenario.duration_s).truth[0]);
     let Engine::Ekf(f) = scenario.build_filter_at(x0, 0.0).unwrap() else {
         unreachable!("the default engine is the EKF")
     };
@@ -217,7 +212,7 @@ fn backend_scratch_is_not_serialised() {
 #[test]
 fn ukf_joseph_form_does_not_amplify_round_off() {
     let scenario = scenario();
-    let case = case(&scenario);
+    let case = case(scenario.duration_s);
     let x0 = scenario.initial_estimate(&case.truth[0]);
     let j: SMatrix<f64, NE, NX> = chart_jacobian(&Euclidean, &InsSpace::default(), &x0);
     let p0 = j * scenario.p0_ambient() * j.transpose();

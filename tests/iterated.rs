@@ -251,11 +251,8 @@ fn invalid_iteration_settings_and_an_iterated_ukf_are_refused() {
 fn on_rd08_gps_the_iterated_engines_are_the_ekfs() {
     use fusekit::run::Recording;
     use fusekit_models::rd08::{run_flight, Scenario};
-    use fusekit_models::rocket::Rocket;
     let base = Scenario::default().with_duration_s(5.0);
-    let case = base
-        .sense(base.fly(&Rocket::rd08().unwrap()).unwrap())
-        .unwrap();
+    let case = crate::common::rd08::case(base.duration_s);
     let gps = base.gps_model();
     let t_end = case.log.imu.last().unwrap().t;
     let fly = |engine| {

@@ -7,6 +7,7 @@ mod autodiff;
 mod backend_kernels;
 mod backends;
 mod bad_input;
+mod common;
 mod config_round_trip;
 mod cuts;
 mod examples;

@@ -1,21 +1,16 @@
 //! The RD-08 case end to end: GPS fusion against the unaided INS, on the paper's scenario.
 
+use crate::common::rd08::{case, default_case};
 use fusekit_models::ins::position_error_ned;
-use fusekit_models::rd08::{FilterRun, Rd08Case, Scenario};
-use fusekit_models::rocket::Rocket;
+use fusekit_models::rd08::{FilterRun, Scenario};
 use nalgebra::Vector3;
-
-fn case(scenario: &Scenario) -> Rd08Case {
-    let flight = scenario.fly(&Rocket::rd08().unwrap()).unwrap();
-    scenario.sense(flight).unwrap()
-}
 
 #[test]
 fn gps_fusion_beats_the_unaided_ins_and_bounds_altitude() {
     let scenario = Scenario::default();
-    let case = case(&scenario);
-    let (fused_run, fused) = scenario.run(&case, true).unwrap();
-    let (ins_run, ins) = scenario.run(&case, false).unwrap();
+    let case = default_case();
+    let (fused_run, fused) = scenario.run(case, true).unwrap();
+    let (ins_run, ins) = scenario.run(case, false).unwrap();
 
     // GPS fusion wins on position and velocity, per axis.
     for k in 0..3 {
@@ -121,10 +116,10 @@ fn gps_fusion_beats_the_unaided_ins_and_bounds_altitude() {
 #[test]
 fn literal_and_consistent_q_both_run_and_differ() {
     let mut scenario = Scenario::default();
-    let case = case(&scenario);
-    let (_, consistent) = scenario.run(&case, false).unwrap();
+    let case = default_case();
+    let (_, consistent) = scenario.run(case, false).unwrap();
     scenario.q_variant = fusekit_models::rd08::QVariant::Literal;
-    let (_, literal) = scenario.run(&case, false).unwrap();
+    let (_, literal) = scenario.run(case, false).unwrap();
     // Eq. 29 as printed is 100× the consistent Q at 100 Hz: the unaided INS claims a far
     // larger uncertainty, so its NEES is far smaller for the same errors.
     assert_eq!(consistent.position.rms, literal.position.rms);
@@ -138,9 +133,9 @@ fn literal_and_consistent_q_both_run_and_differ() {
     // With GPS (docs/rd08.md, erratum 3): the estimates stay within 1 % of each other —
     // the fixes pin them whatever Q says — while the literal Q's larger P brings the NEES
     // down by a factor of more than 2 (seed 1: 25.2 against 82.3).
-    let (_, literal) = scenario.run(&case, true).unwrap();
+    let (_, literal) = scenario.run(case, true).unwrap();
     scenario.q_variant = fusekit_models::rd08::QVariant::Consistent;
-    let (_, consistent) = scenario.run(&case, true).unwrap();
+    let (_, consistent) = scenario.run(case, true).unwrap();
     for (what, a, b) in [
         (
             "position",
@@ -193,7 +188,7 @@ fn ins_and_gps_pass_the_conformance_suite_along_the_flight() {
     use nalgebra::SVector;
 
     let scenario = Scenario::default();
-    let case = case(&scenario);
+    let case = default_case();
     let samples: Vec<_> = [0.0, 0.2, 2.0, 4.9, 15.0, 26.0, 28.0, 40.0]
         .iter()
         .map(|&t| {
@@ -224,7 +219,7 @@ fn an_unrecorded_run_filters_exactly_like_a_recorded_one() {
     use fusekit::EngineKind;
     use fusekit_models::rd08::run_flight;
     let base = Scenario::default().with_duration_s(5.0);
-    let case = case(&base);
+    let case = case(base.duration_s);
     let gps = base.gps_model();
     let t_end = case.log.imu.last().unwrap().t;
     for engine in [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf] {

@@ -19,7 +19,9 @@ use nalgebra::{SMatrix, SVector, Vector3};
 fn ins_mechanization_reproduces_the_six_dof_flight() {
     let rocket = Rocket::rd08().unwrap();
     let truth_step = SimConfig::default().max_step;
-    let flight = rocket.simulate(&SimConfig::default()).unwrap();
+    // `SimConfig::default()`'s flight (1 ms RK4, 52 s): the shared fixture flies that
+    // configuration at the duration asked for.
+    let flight = crate::common::rd08::flight(SimConfig::default().duration);
     let ideal = SensorConfig::default()
         .with_accel_noise_std([0.0; 3])
         .with_gyro_noise_std([0.0; 3])
