@@ -179,3 +179,31 @@ fn alignment_lowers_the_anees_and_the_errors() {
         );
     }
 }
+
+/// docs/rd08.md's ranking after a 60 s pad over 100 runs, on these 20 runs of a 30 s pad
+/// (no flight of its own: the fixtures above): the UKF the most accurate and the most
+/// consistent, then the error-state EKF, then the EKF, in position RMS and in ANEES; and
+/// the pad cuts each filter's errors at least 1.8× in position, 5× in velocity and 19× in
+/// attitude (the 100-run campaign: 1.9–2.2×, 5.1–5.6× and 19–28×; these 20 runs:
+/// 1.9–2.3×, 6.0–6.6× and 25–30×).
+#[test]
+fn after_the_pad_the_ukf_ranks_first_and_the_errors_fall() {
+    let [ekf, eskf, ukf] = pairs().map(|(f, _)| row(aligned(), f));
+    for (what, [u, s, e]) in [
+        ("position RMS", [ukf, eskf, ekf].map(|r| r.position_rms)),
+        ("ANEES", [ukf, eskf, ekf].map(|r| r.anees)),
+    ] {
+        assert!(u < s && s < e, "{what}: UKF {u}, ESKF {s}, EKF {e}");
+    }
+    for (f, _) in pairs() {
+        let (c, a) = (row(cold(), f), row(aligned(), f));
+        for (what, cut, at_least) in [
+            ("position", c.position_rms / a.position_rms, 1.8),
+            ("velocity", c.velocity_rms / a.velocity_rms, 5.0),
+            ("attitude", c.attitude_rms_deg / a.attitude_rms_deg, 19.0),
+        ] {
+            println!("{f}: the pad cuts the {what} RMS {cut:.2}×");
+            assert!(cut >= at_least, "{f}: {what} cut {cut}× < {at_least}×");
+        }
+    }
+}
