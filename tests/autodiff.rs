@@ -16,7 +16,8 @@ use fusekit::{
 };
 use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3, Vector4};
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
+
+use crate::common::{assert_close, seeded};
 
 // ---------------------------------------------------------------------------------------
 // Models with known derivatives
@@ -188,25 +189,6 @@ impl RangeBearingPlus {
     }
 }
 
-/// `|a − b| ≤ tol·(1 + |b|)` element-wise, with a message naming the worst element.
-fn assert_close<const R: usize, const C: usize>(
-    what: &str,
-    got: &SMatrix<f64, R, C>,
-    want: &SMatrix<f64, R, C>,
-    tol: f64,
-) {
-    for r in 0..R {
-        for c in 0..C {
-            let (a, b) = (got[(r, c)], want[(r, c)]);
-            assert!(
-                (a - b).abs() <= tol * (1.0 + b.abs()),
-                "{what}[{r},{c}]: got {a:e}, want {b:e} (diff {:e})",
-                (a - b).abs()
-            );
-        }
-    }
-}
-
 fn unit_quat_state(rv: Vector3<f64>, w: Vector3<f64>) -> SVector<f64, 7> {
     let q = quat_exp(&rv);
     SVector::<f64, 7>::from_column_slice(&[q[0], q[1], q[2], q[3], w[0], w[1], w[2]])
@@ -326,17 +308,11 @@ fn assert_matches_fd<const R: usize, const C: usize>(
     Ok(())
 }
 
-fn seeded(cases: u32) -> Config {
-    Config {
-        cases,
-        rng_seed: RngSeed::Fixed(0x5eed_f05e),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
+/// The property tests' seed.
+const PROPTEST_SEED: u64 = 0x5eed_f05e;
 
 proptest! {
-    #![proptest_config(seeded(128))]
+    #![proptest_config(seeded(PROPTEST_SEED, 128))]
 
     #[test]
     fn zoo_autodiff_matches_finite_differences(
@@ -514,7 +490,7 @@ fn dual_agrees_with_num_dual_on_models() {
 }
 
 proptest! {
-    #![proptest_config(seeded(64))]
+    #![proptest_config(seeded(PROPTEST_SEED, 64))]
 
     #[test]
     fn dual_agrees_with_num_dual_on_random_points(

@@ -7,48 +7,17 @@ use fusekit::{
 };
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 
+use crate::common::linear::{CvPlane, PlanePosition};
+
 // ---------------------------------------------------------------------------------------
 // Models
 // ---------------------------------------------------------------------------------------
 
-/// 2-D constant velocity, x = [pₓ, p_y, vₓ, v_y], u = acceleration.
-#[derive(Clone)]
-struct Cv;
+// The 2-D constant-velocity target (`CvPlane`), observed in position (`PlanePosition`)
+// with an R each test sets: this one, or a NaN or an indefinite one to be refused.
 
-impl DiscreteProcessModel<4, 2> for Cv {
-    fn step<S: Scalar>(
-        &self,
-        x: &SVector<S, 4>,
-        u: &SVector<S, 2>,
-        _t: f64,
-        dt: f64,
-    ) -> SVector<S, 4> {
-        let h = 0.5 * dt * dt;
-        Vector4::new(
-            x[0] + x[2] * dt + u[0] * h,
-            x[1] + x[3] * dt + u[1] * h,
-            x[2] + u[0] * dt,
-            x[3] + u[1] * dt,
-        )
-    }
-}
-
-/// Position measurement with a configurable R.
-struct Position {
-    r: Matrix2<f64>,
-}
-
-impl MeasurementModel<4, 2> for Position {
-    fn measure<S: Scalar>(&self, x: &SVector<S, 4>) -> SVector<S, 2> {
-        Vector2::new(x[0], x[1])
-    }
-    fn noise(&self) -> Matrix2<f64> {
-        self.r
-    }
-}
-
-fn good_sensor() -> Position {
-    Position {
+fn good_sensor() -> PlanePosition {
+    PlanePosition {
         r: Matrix2::from_diagonal(&Vector2::new(1.0, 1.0)),
     }
 }
@@ -98,21 +67,21 @@ fn noise() -> ProcessNoise<2, 4> {
 
 /// An EKF that has already done some work (so the covariance is not diagonal).
 fn ekf() -> impl Filter<4, 4, 2> + Clone {
-    let mut f = Kalman::ekf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0).unwrap();
+    let mut f = Kalman::ekf(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), 2.0).unwrap();
     warm_up(&mut f);
     f
 }
 
 /// The error-state EKF on the same model.
 fn eskf() -> impl Filter<4, 4, 2> + Clone {
-    let mut f = Kalman::eskf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0).unwrap();
+    let mut f = Kalman::eskf(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), 2.0).unwrap();
     warm_up(&mut f);
     f
 }
 
 /// The UKF on the same model.
 fn ukf() -> impl Filter<4, 4, 2> + Clone {
-    let mut f = Ukf::new(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0).unwrap();
+    let mut f = Ukf::new(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), 2.0).unwrap();
     warm_up(&mut f);
     f
 }
@@ -217,7 +186,7 @@ fn non_finite_measurement_is_rejected() {
 
 #[test]
 fn non_finite_noise_or_prediction_is_rejected() {
-    let nan_r = Position {
+    let nan_r = PlanePosition {
         r: Matrix2::new(1.0, f64::NAN, f64::NAN, 1.0),
     };
     for r in on_every_engine!(|f| f.update(&nan_r, &Vector2::new(10.0, -5.0))) {
@@ -251,7 +220,7 @@ fn non_finite_noise_or_prediction_is_rejected() {
 #[test]
 fn indefinite_innovation_covariance_is_rejected() {
     // R = diag(−10, −10): finite, but S = H P Hᵀ + R is negative definite.
-    let bad = Position {
+    let bad = PlanePosition {
         r: Matrix2::from_diagonal(&Vector2::new(-10.0, -10.0)),
     };
     for r in on_every_engine!(|f| f.update(&bad, &Vector2::new(10.0, -5.0))) {
@@ -263,7 +232,7 @@ fn indefinite_innovation_covariance_is_rejected() {
         );
     }
     // Indefinite (one negative eigenvalue) is caught too.
-    let bad = Position {
+    let bad = PlanePosition {
         r: Matrix2::new(1.0, 0.0, 0.0, -100.0),
     };
     for r in on_every_engine!(|f| f.update(&bad, &Vector2::new(10.0, -5.0))) {
@@ -318,18 +287,18 @@ fn predict_to_the_past_is_rejected() {
 fn gated_outlier_is_reported_and_ignored() {
     let gate = KalmanConfig::default().with_gate_probability(Some(0.99));
     let threshold = fusekit::stats::chi2_quantile(0.99, 2);
-    let gated = |f: &mut dyn FnMut(&Position, &Vector2<f64>) -> fusekit::Innovation<2>| {
+    let gated = |f: &mut dyn FnMut(&PlanePosition, &Vector2<f64>) -> fusekit::Innovation<2>| {
         let inn = f(&good_sensor(), &Vector2::new(1e4, -1e4));
         assert!(!inn.accepted);
         assert!(inn.nis > threshold, "NIS {} vs gate {threshold}", inn.nis);
         assert!(inn.nis.is_finite());
     };
-    let mut ekf = Kalman::ekf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0)
+    let mut ekf = Kalman::ekf(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), 2.0)
         .unwrap()
         .with_config(gate)
         .unwrap();
     warm_up(&mut ekf);
-    let mut eskf = Kalman::eskf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0)
+    let mut eskf = Kalman::eskf(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), 2.0)
         .unwrap()
         .with_config(gate)
         .unwrap();
@@ -340,7 +309,7 @@ fn gated_outlier_is_reported_and_ignored() {
     let before = snapshot(&eskf);
     gated(&mut |h, z| eskf.update(h, z).unwrap());
     assert_eq!(snapshot(&eskf), before);
-    let mut ukf = Ukf::new(Discrete(Cv), Euclidean, x0(), p0(), noise(), 2.0)
+    let mut ukf = Ukf::new(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), 2.0)
         .unwrap()
         .with_config(UkfConfig::default().with_kalman(gate))
         .unwrap();
@@ -360,7 +329,7 @@ fn gated_outlier_is_reported_and_ignored() {
 fn invalid_gate_probability_is_rejected() {
     for p in [0.0, 1.0, -0.5, 1.5, f64::NAN, f64::INFINITY] {
         let config = KalmanConfig::default().with_gate_probability(Some(p));
-        let f = Kalman::ekf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 0.0).unwrap();
+        let f = Kalman::ekf(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), 0.0).unwrap();
         assert!(
             matches!(
                 f.with_config(config),
@@ -368,7 +337,7 @@ fn invalid_gate_probability_is_rejected() {
             ),
             "gate probability {p} accepted"
         );
-        let f = Kalman::eskf(Discrete(Cv), Euclidean, x0(), p0(), noise(), 0.0).unwrap();
+        let f = Kalman::eskf(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), 0.0).unwrap();
         assert!(matches!(
             f.with_config(config),
             Err(FilterError::InvalidConfig { .. })
@@ -381,7 +350,7 @@ fn invalid_initial_conditions_are_rejected() {
     let mut x = x0();
     x[2] = f64::NAN;
     assert!(matches!(
-        Kalman::ekf(Discrete(Cv), Euclidean, x, p0(), noise(), 0.0),
+        Kalman::ekf(Discrete(CvPlane), Euclidean, x, p0(), noise(), 0.0),
         Err(FilterError::NonFinite {
             what: "initial state",
             index: 2
@@ -390,18 +359,18 @@ fn invalid_initial_conditions_are_rejected() {
     let mut p = p0();
     p[(1, 1)] = f64::INFINITY;
     assert!(matches!(
-        Kalman::ekf(Discrete(Cv), Euclidean, x0(), p, noise(), 0.0),
+        Kalman::ekf(Discrete(CvPlane), Euclidean, x0(), p, noise(), 0.0),
         Err(FilterError::NonFinite {
             what: "initial covariance",
             ..
         })
     ));
     assert!(matches!(
-        Kalman::ekf(Discrete(Cv), Euclidean, x0(), -p0(), noise(), 0.0),
+        Kalman::ekf(Discrete(CvPlane), Euclidean, x0(), -p0(), noise(), 0.0),
         Err(FilterError::NotPositiveDefinite { .. })
     ));
     assert!(matches!(
-        Kalman::ekf(Discrete(Cv), Euclidean, x0(), p0(), noise(), f64::NAN),
+        Kalman::ekf(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), f64::NAN),
         Err(FilterError::InvalidConfig { .. })
     ));
 }
@@ -467,7 +436,7 @@ fn ukf_repairs_or_rejects_a_covariance_that_fails_its_factor() {
         let config = UkfConfig::default()
             .with_repair(repair)
             .with_kalman(KalmanConfig::default().with_update(update));
-        Ukf::new(Discrete(Cv), Euclidean, x0(), singular, noise(), 0.0)
+        Ukf::new(Discrete(CvPlane), Euclidean, x0(), singular, noise(), 0.0)
             .unwrap()
             .with_config(config)
             .unwrap()
@@ -523,7 +492,7 @@ fn ukf_clamps_an_indefinite_covariance_and_runs_on() {
     let p0 = Matrix4::from_diagonal(&sd) * rho * Matrix4::from_diagonal(&sd);
     let eig = p0.symmetric_eigen();
     assert!(eig.eigenvalues.min() < -0.5, "{}", eig.eigenvalues);
-    let mut f = Ukf::new(Discrete(Cv), Euclidean, x0(), p0, noise(), 2.0).unwrap();
+    let mut f = Ukf::new(Discrete(CvPlane), Euclidean, x0(), p0, noise(), 2.0).unwrap();
     assert_eq!(f.repairs(), 0, "building the filter counts no repair");
 
     // The clamp the repair documents, done here by hand: eigenvalues at least

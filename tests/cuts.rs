@@ -6,6 +6,8 @@
 
 use std::f64::consts::{PI, TAU};
 
+use crate::common::Scratch;
+
 use fusekit::manifold::{quat_exp, quat_mul, quat_to_dcm, rotate_transposed};
 use fusekit::{
     Discrete, DiscreteProcessModel, Euclidean, Filter, MeasurementModel, ProcessNoise,
@@ -19,24 +21,6 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector2, Vector3, Vector4};
 
 fn bits<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> Vec<u64> {
     m.iter().map(|v| v.to_bits()).collect()
-}
-
-/// A folder of this test's own, removed with its files when the test ends.
-struct Scratch(std::path::PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("fusekit-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Scratch(dir)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
 }
 
 // ------------------------------------------------------------------ quaternion sign
@@ -70,7 +54,7 @@ fn a_truth_file_with_negative_q0_scores_as_its_positive_twin() {
                 q[3],
             );
         }
-        let path = dir.0.join(name);
+        let path = dir.join(name);
         std::fs::write(&path, text).unwrap();
         read_truth(&path, ReadOptions::TRUTH).unwrap()
     };

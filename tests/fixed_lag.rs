@@ -3,47 +3,22 @@
 //! record stays within two lags.
 
 use fusekit::engine::{FixedLag, Smoother};
-use fusekit::{
-    Continuous, EngineKind, Euclidean, Filter, FilterBuilder, MeasurementModel, ProcessModel,
-    ProcessNoise, Scalar,
-};
-use nalgebra::{SMatrix, SVector, Vector1, Vector2};
+use fusekit::{Continuous, EngineKind, Euclidean, Filter, FilterBuilder, ProcessNoise};
+use nalgebra::{SMatrix, Vector1, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-/// A constant-velocity body on a line, x = [p, v], driven by an acceleration input.
-#[derive(Clone, Debug)]
-struct Line;
+use crate::common::linear::{CvLine, LinePosition};
 
-impl ProcessModel<2, 1> for Line {
-    fn derivative<S: Scalar>(
-        &self,
-        x: &SVector<S, 2>,
-        u: &SVector<S, 1>,
-        _t: f64,
-    ) -> SVector<S, 2> {
-        Vector2::new(x[1], u[0])
-    }
-}
-
-/// Its position, σ = 0.3 m.
-struct Position;
-
-impl MeasurementModel<2, 1> for Position {
-    fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 1> {
-        Vector1::new(x[0])
-    }
-    fn noise(&self) -> SMatrix<f64, 1, 1> {
-        SMatrix::<f64, 1, 1>::new(0.09)
-    }
-}
+/// The position of the constant-velocity body on a line ([`CvLine`]), σ = 0.3 m.
+const POSITION: LinePosition = LinePosition { variance: 0.09 };
 
 const DT: f64 = 0.05;
 const LAG: f64 = 0.5;
 
-fn builder() -> FilterBuilder<Continuous<Line>, Euclidean, 2, 2, 1> {
-    FilterBuilder::new(Continuous::new(Line), Euclidean)
+fn builder() -> FilterBuilder<Continuous<CvLine>, Euclidean, 2, 2, 1> {
+    FilterBuilder::new(Continuous::new(CvLine), Euclidean)
         .initial(
             Vector2::new(0.0, 1.0),
             SMatrix::from_diagonal(&Vector2::new(1.0, 0.25)),
@@ -75,8 +50,8 @@ fn the_lagged_estimate_is_the_fixed_interval_smoothers_of_the_run_so_far() {
             // Position fixes at every other step: some lagged times fall between them.
             if k % 2 == 0 {
                 let z = Vector1::new(k as f64 * DT + 0.3 * noise());
-                full.update(&Position, &z).unwrap();
-                lagged.update(&Position, &z).unwrap();
+                full.update(&POSITION, &z).unwrap();
+                lagged.update(&POSITION, &z).unwrap();
             }
             let window = lagged.window().unwrap();
             // One to two lags of record (and the current estimate): memory bounded by the lag.

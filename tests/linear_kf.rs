@@ -5,7 +5,8 @@
 //! The model is a 2-D constant-velocity target, x = [pₓ, p_y, vₓ, v_y], driven by an
 //! acceleration input u = [aₓ, a_y], observed in position. It is built three ways (each
 //! run through the EKF and the ESKF, both covariance-update forms, four noise set-ups):
-//! - a [`DiscreteProcessModel`] with the exact zero-order-hold step, wrapped in [`Discrete`];
+//! - a [`DiscreteProcessModel`](fusekit::DiscreteProcessModel) with the exact zero-order-hold
+//!   step (the shared `CvPlane`), wrapped in [`Discrete`];
 //! - a continuous [`ProcessModel`] with Euler integration and `Φ = I + FΔT`, which is exactly
 //!   the linear discrete model `x⁺ = (I + AΔT)x + B_cΔT u` (and so are the second-order and
 //!   exponential transitions, since `A² = 0`);
@@ -15,14 +16,17 @@
 use fusekit::engine::Smoother;
 use fusekit::Euclidean;
 use fusekit::{
-    Continuous, CovarianceUpdate, Discrete, DiscreteProcessModel, Filter, Innovation,
-    InputNoiseScaling, Integrator, Kalman, KalmanConfig, MeasurementModel, ProcessModel,
-    ProcessNoise, Scalar, SigmaPoints, Transition, Ukf, UkfConfig,
+    Continuous, CovarianceUpdate, Discrete, Filter, Innovation, InputNoiseScaling, Integrator,
+    Kalman, KalmanConfig, ProcessModel, ProcessNoise, Scalar, SigmaPoints, Transition, Ukf,
+    UkfConfig,
 };
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+
+use crate::common::assert_close;
+use crate::common::linear::{CvPlane, PlanePosition};
 
 type Matrix4x2 = SMatrix<f64, 4, 2>;
 type Matrix2x4 = SMatrix<f64, 2, 4>;
@@ -31,26 +35,8 @@ type Matrix2x4 = SMatrix<f64, 2, 4>;
 // The model, three ways
 // ---------------------------------------------------------------------------------------
 
-/// Exact discrete constant-velocity step with the acceleration held over the step.
-struct CvDiscrete;
-
-impl DiscreteProcessModel<4, 2> for CvDiscrete {
-    fn step<S: Scalar>(
-        &self,
-        x: &SVector<S, 4>,
-        u: &SVector<S, 2>,
-        _t: f64,
-        dt: f64,
-    ) -> SVector<S, 4> {
-        let h = 0.5 * dt * dt;
-        Vector4::new(
-            x[0] + x[2] * dt + u[0] * h,
-            x[1] + x[3] * dt + u[1] * h,
-            x[2] + u[0] * dt,
-            x[3] + u[1] * dt,
-        )
-    }
-}
+// The exact discrete step is the shared `CvPlane`; the position measurement the shared
+// `PlanePosition`, with `r_matrix()`.
 
 /// The continuous constant-velocity model ẋ = A x + B_c u.
 struct CvContinuous;
@@ -63,20 +49,6 @@ impl ProcessModel<4, 2> for CvContinuous {
         _t: f64,
     ) -> SVector<S, 4> {
         Vector4::new(x[2], x[3], u[0], u[1])
-    }
-}
-
-/// Position measurement z = H x + v.
-struct Position {
-    r: Matrix2<f64>,
-}
-
-impl MeasurementModel<4, 2> for Position {
-    fn measure<S: Scalar>(&self, x: &SVector<S, 4>) -> SVector<S, 2> {
-        Vector2::new(x[0], x[1])
-    }
-    fn noise(&self) -> Matrix2<f64> {
-        self.r
     }
 }
 
@@ -334,29 +306,20 @@ fn asynchronous_scenario(seed: u64) -> Vec<Event> {
     events
 }
 
-fn assert_close<const R: usize, const C: usize>(
-    what: &str,
-    step: usize,
-    got: &SMatrix<f64, R, C>,
-    want: &SMatrix<f64, R, C>,
-    tol: f64,
-) {
-    for r in 0..R {
-        for c in 0..C {
-            let (a, b) = (got[(r, c)], want[(r, c)]);
-            assert!(
-                (a - b).abs() <= tol * (1.0 + b.abs()),
-                "event {step}: {what}[{r},{c}] = {a:e}, textbook {b:e} (diff {:e})",
-                (a - b).abs()
-            );
-        }
-    }
-}
-
 fn check_innovation(step: usize, got: &Innovation<2>, want: &TextbookInnovation) {
     assert!(got.accepted);
-    assert_close("residual", step, &got.residual, &want.residual, 1e-10);
-    assert_close("S", step, &got.covariance, &want.s, 1e-10);
+    assert_close(
+        format_args!("event {step}: residual"),
+        &got.residual,
+        &want.residual,
+        1e-10,
+    );
+    assert_close(
+        format_args!("event {step}: S"),
+        &got.covariance,
+        &want.s,
+        1e-10,
+    );
     assert!(
         (got.nis - want.nis).abs() <= 1e-10 * (1.0 + want.nis),
         "event {step}: NIS {} vs textbook {}",
@@ -372,7 +335,7 @@ fn run_against_textbook<F: Filter<4, 4, 2>>(
     textbook: &mut Textbook,
     events: &[Event],
 ) -> usize {
-    let sensor = Position { r: r_matrix() };
+    let sensor = PlanePosition { r: r_matrix() };
     let mut updates = 0;
     for (i, event) in events.iter().enumerate() {
         match *event {
@@ -395,8 +358,18 @@ fn run_against_textbook<F: Filter<4, 4, 2>>(
             }
         }
         assert!((filter.time() - textbook.t).abs() <= 1e-12 * (1.0 + textbook.t));
-        assert_close("x", i, &filter.estimate(), &textbook.x, 1e-10);
-        assert_close("P", i, &filter.covariance(), &textbook.p, 1e-10);
+        assert_close(
+            format_args!("event {i}: x"),
+            &filter.estimate(),
+            &textbook.x,
+            1e-10,
+        );
+        assert_close(
+            format_args!("event {i}: P"),
+            &filter.covariance(),
+            &textbook.p,
+            1e-10,
+        );
     }
     updates
 }
@@ -501,7 +474,7 @@ fn check_all_engines(model: Model, noise: Noise, form: CovarianceUpdate, events:
         }};
     }
     match model {
-        Model::Discrete => every_engine!(Discrete(CvDiscrete)),
+        Model::Discrete => every_engine!(Discrete(CvPlane)),
         Model::EulerFirstOrder => every_engine!(euler()),
         Model::Euler(transition) => every_engine!(euler().with_transition(transition)),
         Model::Rk4ExactStep => every_engine!(rk4_exact()),
@@ -523,8 +496,8 @@ fn framework_process_noise_equals_textbook_q() {
                 let u = Vector2::new(0.3, -0.2);
                 let q = match model {
                     Model::Discrete => {
-                        let mut f = Kalman::ekf(Discrete(CvDiscrete), Euclidean, x0(), z4, pn, 0.0)
-                            .unwrap();
+                        let mut f =
+                            Kalman::ekf(Discrete(CvPlane), Euclidean, x0(), z4, pn, 0.0).unwrap();
                         f.predict(&u, dt).unwrap();
                         f.covariance()
                     }
@@ -562,7 +535,7 @@ fn from_inputs_is_g_w_gt_with_g_equal_b() {
     let u = Vector2::zeros();
     let b = b_matrix(Kind::ZeroOrderHold, dt);
     let mut f = Kalman::ekf(
-        Discrete(CvDiscrete),
+        Discrete(CvPlane),
         Euclidean,
         x0(),
         Matrix4::zeros(),
@@ -573,7 +546,7 @@ fn from_inputs_is_g_w_gt_with_g_equal_b() {
     f.predict(&u, dt).unwrap();
     assert!((f.covariance() - b * w_matrix() * b.transpose()).amax() < 1e-16);
     let mut f = Kalman::ekf(
-        Discrete(CvDiscrete),
+        Discrete(CvPlane),
         Euclidean,
         x0(),
         Matrix4::zeros(),
@@ -618,7 +591,7 @@ fn joseph_and_standard_forms_agree_on_a_linear_model() {
     let events = synchronous_scenario(3);
     let run = |form| {
         let mut f = Kalman::ekf(
-            Discrete(CvDiscrete),
+            Discrete(CvPlane),
             Euclidean,
             x0(),
             p0(),
@@ -648,7 +621,7 @@ fn joseph_and_standard_forms_agree_on_a_linear_model() {
 #[test]
 fn zero_step_predict_changes_nothing() {
     let mut f = Kalman::ekf(
-        Discrete(CvDiscrete),
+        Discrete(CvPlane),
         Euclidean,
         x0(),
         p0(),
@@ -711,15 +684,13 @@ fn textbook_rts(kind: Kind, noise: Noise, events: &[Event]) -> Vec<SmoothedStep>
 #[test]
 fn smoothers_equal_the_textbook_rts() {
     let events = synchronous_scenario(11);
-    let sensor = Position { r: r_matrix() };
+    let sensor = PlanePosition { r: r_matrix() };
     let noise = noises()[2];
     let want = textbook_rts(Kind::ZeroOrderHold, noise, &events);
     let pn = noise.framework();
-    let mut ekf =
-        Kalman::ekf(Discrete(CvDiscrete), Euclidean, x0(), p0(), pn.clone(), 0.0).unwrap();
-    let mut eskf =
-        Kalman::eskf(Discrete(CvDiscrete), Euclidean, x0(), p0(), pn.clone(), 0.0).unwrap();
-    let mut ukf = Ukf::new(Discrete(CvDiscrete), Euclidean, x0(), p0(), pn, 0.0).unwrap();
+    let mut ekf = Kalman::ekf(Discrete(CvPlane), Euclidean, x0(), p0(), pn.clone(), 0.0).unwrap();
+    let mut eskf = Kalman::eskf(Discrete(CvPlane), Euclidean, x0(), p0(), pn.clone(), 0.0).unwrap();
+    let mut ukf = Ukf::new(Discrete(CvPlane), Euclidean, x0(), p0(), pn, 0.0).unwrap();
     ekf.record_history(true);
     eskf.record_history(true);
     ukf.record_history(true);
@@ -746,8 +717,8 @@ fn smoothers_equal_the_textbook_rts() {
         assert_eq!(got.len(), want.len(), "{name}");
         for (i, (g, (t, x, p, pf))) in got.iter().zip(&want).enumerate() {
             assert!((g.t - t).abs() < 1e-12, "{name} step {i}: t {} vs {t}", g.t);
-            assert_close(&format!("{name} smoothed x"), i, &g.x, x, 1e-9);
-            assert_close(&format!("{name} smoothed P"), i, &g.p, p, 1e-9);
+            assert_close(format_args!("event {i}: {name} smoothed x"), &g.x, x, 1e-9);
+            assert_close(format_args!("event {i}: {name} smoothed P"), &g.p, p, 1e-9);
             // Smoothing never loses information: P_f − P_s = G (P_p − P_s⁺) Gᵀ ⪰ 0, so
             // every diagonal entry of P_s is at most P_f's, and the difference has no
             // negative eigenvalue — to 1e-9 relative, the engines' agreement with the
@@ -776,7 +747,7 @@ fn smoothers_equal_the_textbook_rts() {
     }
     // A filter that recorded nothing cannot smooth.
     let quiet = Kalman::ekf(
-        Discrete(CvDiscrete),
+        Discrete(CvPlane),
         Euclidean,
         x0(),
         p0(),

@@ -9,13 +9,14 @@
 use fusekit::montecarlo::{Anees, AnisPerUpdate, MonteCarlo, PooledAnis, Rms, RunIndex};
 use fusekit::stats::nees;
 use fusekit::{
-    Discrete, DiscreteProcessModel, Ekf, Euclidean, Filter, FilterError, MeasurementModel,
-    ProcessNoise, Scalar,
+    Discrete, DiscreteProcessModel, Ekf, Euclidean, Filter, FilterError, ProcessNoise, Scalar,
 };
-use nalgebra::{Matrix1, Matrix2, SVector, Vector1, Vector2};
+use nalgebra::{Matrix2, SVector, Vector1, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+
+use crate::common::linear::LinePosition;
 
 const DT: f64 = 1.0;
 /// White-acceleration spectral density (m²/s³).
@@ -25,7 +26,9 @@ const R: f64 = 4.0;
 const STEPS: usize = 60;
 const RUNS: usize = 100;
 
-/// x⁺ = F x: the exact discretisation of a constant-velocity target (no input).
+/// x⁺ = F x: the exact discretisation of a constant-velocity target (no input: the truth
+/// is driven by sampled white acceleration the filter does not see, unlike the shared
+/// input-driven models).
 struct ConstantVelocity;
 
 impl DiscreteProcessModel<2, 0> for ConstantVelocity {
@@ -41,16 +44,7 @@ impl DiscreteProcessModel<2, 0> for ConstantVelocity {
 }
 
 /// z = position + v, v ~ N(0, R).
-struct Position;
-
-impl MeasurementModel<2, 1> for Position {
-    fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 1> {
-        Vector1::new(x[0])
-    }
-    fn noise(&self) -> Matrix1<f64> {
-        Matrix1::new(R)
-    }
-}
+const POSITION: LinePosition = LinePosition { variance: R };
 
 /// The discrete process noise of white acceleration with density `q` over `dt`.
 fn q_matrix(q: f64, dt: f64) -> Matrix2<f64> {
@@ -102,7 +96,7 @@ fn run(index: RunIndex, q_filter: f64) -> Result<Trace, FilterError> {
         ekf.predict(&SVector::<f64, 0>::zeros(), DT)?;
         let noise: f64 = StandardNormal.sample(&mut rng);
         let z = Vector1::new(truth[0] + R.sqrt() * noise);
-        let innovation = ekf.update(&Position, &z)?;
+        let innovation = ekf.update(&POSITION, &z)?;
         let error = truth - ekf.estimate();
         trace.nis.push(innovation.nis);
         trace

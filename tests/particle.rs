@@ -10,8 +10,11 @@ use fusekit::{
 };
 use nalgebra::{SMatrix, SVector, Vector1, Vector2};
 
+use crate::common::linear::LinePosition;
+
 /// A constant-velocity body on a line, x = [p, v], the acceleration input held over the
-/// step (the exact discretisation, so the Kalman filter is exact too).
+/// step (the exact discretisation, so the Kalman filter is exact too; the shared `CvLine`
+/// is the continuous model, left to the filter's integrator).
 #[derive(Clone, Debug, serde::Serialize)]
 struct Line;
 
@@ -28,16 +31,7 @@ impl DiscreteProcessModel<2, 1> for Line {
 }
 
 /// Its position, σ = 0.5 m.
-struct Position;
-
-impl MeasurementModel<2, 1> for Position {
-    fn measure<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 1> {
-        Vector1::new(x[0])
-    }
-    fn noise(&self) -> SMatrix<f64, 1, 1> {
-        SMatrix::<f64, 1, 1>::new(0.25)
-    }
-}
+const POSITION: LinePosition = LinePosition { variance: 0.25 };
 
 const DT: f64 = 0.1;
 
@@ -66,7 +60,7 @@ fn data() -> Vec<(Vector1<f64>, Vector1<f64>)> {
 fn fly<F: Filter<2, 2, 1>>(f: &mut F) {
     for (u, z) in data() {
         f.predict(&u, DT).unwrap();
-        f.update(&Position, &z).unwrap();
+        f.update(&POSITION, &z).unwrap();
     }
 }
 
@@ -149,11 +143,11 @@ fn a_gated_measurement_leaves_the_filter_as_it_was() {
     );
     pf.predict(&Vector1::new(0.0), DT).unwrap();
     let before = serde_json::to_string(&pf).unwrap();
-    let record = pf.update(&Position, &Vector1::new(100.0)).unwrap();
+    let record = pf.update(&POSITION, &Vector1::new(100.0)).unwrap();
     assert!(!record.accepted, "NIS {}", record.nis);
     assert_eq!(serde_json::to_string(&pf).unwrap(), before);
     // Ungated, the same fix is fused.
-    let record = pf.update_gated(&Position, &Vector1::new(100.0), Gate::Off);
+    let record = pf.update_gated(&POSITION, &Vector1::new(100.0), Gate::Off);
     assert!(record.is_ok_and(|r| r.accepted));
 }
 

@@ -3,8 +3,10 @@
 //!
 //! The measured figures are printed (`cargo test --test integration robustness -- --nocapture`).
 
-use std::sync::OnceLock;
 use std::time::Instant;
+
+use crate::common::rd08::default_case;
+use crate::common::{seeded, Scratch};
 
 use fusekit::manifold::{quat_normalize, quat_to_dcm};
 use fusekit::run::Recording;
@@ -13,23 +15,13 @@ use fusekit_models::earth::{earth_rate_ned, euler_to_quat, normal_gravity, radii
 use fusekit_models::ins::{NE, NX};
 use fusekit_models::io::{self, parse_gps, parse_imu, parse_truth, IoError, ReadOptions};
 use fusekit_models::rd08::{run_flight, truth_states, FilterRun, InsEngine, Rd08Case, Scenario};
-use fusekit_models::rocket::{Rocket, TruthSample};
+use fusekit_models::rocket::TruthSample;
 use fusekit_models::sensors::{simulate_sensors, GpsFix, ImuSample, SensorConfig};
 use nalgebra::{Matrix3, SMatrix, Vector3, Vector4};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-
-/// The paper's RD-08 case (52 s), simulated once for every test of this file.
-fn rd08() -> &'static Rd08Case {
-    static CASE: OnceLock<Rd08Case> = OnceLock::new();
-    CASE.get_or_init(|| {
-        let scenario = Scenario::default();
-        let flight = scenario.fly(&Rocket::rd08().unwrap()).unwrap();
-        scenario.sense(flight).unwrap()
-    })
-}
 
 /// The default scenario with the χ² gate at 0.9999.
 fn gated() -> Scenario {
@@ -147,8 +139,7 @@ fn malformed_logs_are_errors_naming_file_line_and_column() {
         );
     }
     // The same through a file on disk: the message names the path.
-    let dir = std::env::temp_dir().join(format!("fusekit-robustness-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("robustness");
     let (imu_path, gps_path) = (dir.join("imu.csv"), dir.join("gps.csv"));
     std::fs::write(&imu_path, format!("{IMU_HEADER}{ok}0.01,0,0,0,0,x,0\n")).unwrap();
     let msg = io::read_imu(&imu_path, ReadOptions::IMU)
@@ -172,7 +163,6 @@ fn malformed_logs_are_errors_naming_file_line_and_column() {
         .unwrap_err();
     assert!(matches!(err, IoError::NoOverlap { .. }), "{err}");
     assert!(err.to_string().contains("do not overlap"), "{err}");
-    std::fs::remove_dir_all(&dir).unwrap();
     println!(
         "{} malformed-log cases, each a located error",
         cases.len() + 2
@@ -202,7 +192,7 @@ fn add_outliers(fixes: &mut [GpsFix], fraction: f64, metres: f64, seed: u64) -> 
 
 #[test]
 fn gps_outliers_are_gated_and_the_estimate_keeps_its_accuracy() {
-    let clean_case = rd08();
+    let clean_case = default_case();
     let mut case = clean_case.clone();
     let outliers = add_outliers(&mut case.log.gps, 0.01, 500.0, 42);
     let scenario = gated();
@@ -305,7 +295,7 @@ fn free_inertial_sigma_m(run: &FilterRun, imu: &[ImuSample], k0: usize, k1: usiz
 #[test]
 fn gps_outage_coasts_on_the_imu_and_reconverges() {
     let (start, end) = (10.0, 20.0); // during the ascent (apogee ≈ 26 s)
-    let full = rd08();
+    let full = default_case();
     let mut case = full.clone();
     case.log.gps.retain(|f| f.t < start || f.t >= end);
     let scenario = Scenario::default();
@@ -483,16 +473,8 @@ fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
 
 // ---------------------------------------------------------------- fuzzing
 
-/// A fixed seed: the campaign is the same on every machine, and a failure reproduces
-/// (and can be kept as an explicit test below, as the overflowing step is).
-fn seeded(cases: u32) -> ProptestConfig {
-    ProptestConfig {
-        cases,
-        rng_seed: proptest::test_runner::RngSeed::Fixed(0xF0_5E_C1_7E),
-        failure_persistence: None,
-        ..ProptestConfig::default()
-    }
-}
+/// The fuzzers' seed: the overflowing step kept as an explicit test below came from it.
+const FUZZ_SEED: u64 = 0xF0_5E_C1_7E;
 
 /// Tokens a fuzzed CSV field is made of: numbers, edge cases and garbage.
 fn field() -> impl Strategy<Value = String> {
@@ -567,7 +549,7 @@ fn parse_all(data: &[u8]) {
 }
 
 proptest! {
-    #![proptest_config(seeded(512))]
+    #![proptest_config(seeded(FUZZ_SEED, 512))]
 
     #[test]
     fn parser_never_panics_on_arbitrary_bytes(data in prop::collection::vec(any::<u8>(), 0..400)) {
@@ -637,7 +619,7 @@ fn fresh_filters() -> Vec<InsEngine> {
 }
 
 proptest! {
-    #![proptest_config(seeded(128))]
+    #![proptest_config(seeded(FUZZ_SEED, 128))]
 
     #[test]
     fn filter_steps_never_panic_and_failures_change_nothing(
@@ -765,7 +747,7 @@ fn assert_bitwise_equal<F: Filter<NX, NE, 6> + serde::Serialize>(
 
 #[test]
 fn checkpoint_and_resume_is_bitwise_identical() {
-    let case = rd08();
+    let case = default_case();
     let n = 2_000; // 20 s of flight
     for engine in fusekit::EngineKind::ALL {
         let scenario = gated().with_engine(engine);

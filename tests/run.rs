@@ -13,6 +13,8 @@ use fusekit::{
 };
 use nalgebra::{SMatrix, SVector};
 
+use crate::common::linear::CvLine;
+
 // ------------------------------------------------------------------ a filter that traces
 
 /// What the runner asked of a [`Trace`] filter.
@@ -449,19 +451,8 @@ fn a_predict_error_names_the_input_step() {
 
 // ------------------------------------------------------------------ real engines
 
-/// x = [position, velocity], u = [acceleration].
-#[derive(Clone)]
-struct Cart;
-impl ProcessModel<2, 1> for Cart {
-    fn derivative<S: Scalar>(
-        &self,
-        x: &SVector<S, 2>,
-        u: &SVector<S, 1>,
-        _t: f64,
-    ) -> SVector<S, 2> {
-        SVector::<S, 2>::new(x[1], u[0])
-    }
-}
+// The cart is the shared constant-velocity body on a line, `CvLine`: x = [position,
+// velocity], u = [acceleration].
 
 #[derive(Debug)]
 /// Position with a noise that grows with the distance from the origin: `σ = 0.1 + 0.01|x|`.
@@ -494,8 +485,8 @@ fn cart_case() -> (InputStream<1>, Vec<f64>, Vec<SVector<f64, 1>>) {
     (InputStream::zero_order_hold(&times, &u).unwrap(), stamps, z)
 }
 
-fn cart_builder(gain: f64) -> FilterBuilder<Continuous<Cart>, Euclidean, 2, 2, 1> {
-    FilterBuilder::new(Continuous::new(Cart), Euclidean)
+fn cart_builder(gain: f64) -> FilterBuilder<Continuous<CvLine>, Euclidean, 2, 2, 1> {
+    FilterBuilder::new(Continuous::new(CvLine), Euclidean)
         .initial(SVector::zeros(), SMatrix::<f64, 2, 2>::identity() * gain)
         .noise(ProcessNoise::from_inputs(SMatrix::<f64, 1, 1>::new(1e-4)))
         .smoothing(true)
@@ -549,7 +540,7 @@ fn the_engines_use_the_state_dependent_noise() {
     let builder = cart_builder(1e-6);
     for kind in EngineKind::ALL {
         let mut near = builder.build(kind).unwrap();
-        let mut far = FilterBuilder::new(Continuous::new(Cart), Euclidean)
+        let mut far = FilterBuilder::new(Continuous::new(CvLine), Euclidean)
             .initial(
                 SVector::<f64, 2>::new(100.0, 0.0),
                 SMatrix::identity() * 1e-6,
@@ -670,7 +661,7 @@ fn streams_of_different_sizes_run_side_by_side() {
 struct VibratingCart;
 impl ProcessModel<2, 1> for VibratingCart {
     fn derivative<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>, t: f64) -> SVector<S, 2> {
-        Cart.derivative(x, u, t)
+        CvLine.derivative(x, u, t)
     }
     fn input_noise_at(&self, _x: &SVector<f64, 2>, t: f64) -> Option<SMatrix<f64, 1, 1>> {
         (t >= 1.0).then(|| SMatrix::<f64, 1, 1>::new(4e-4))
