@@ -9,15 +9,14 @@
 //! restored), on the fixed, the dynamic and the faer backends, whose scratch is not
 //! serialised and is rebuilt on first use.
 
-use std::sync::OnceLock;
-
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
 use fusekit::run::Recording;
 use fusekit::{Continuous, EngineKind, Filter, KalmanConfig, SmoothedEstimate, Smoother};
 use fusekit_models::ins::{Ins, InsSpace, NE, NU, NX};
 use fusekit_models::rd08::{run_flight, Estimate, FilterRun, Rd08Case, Scenario};
-use fusekit_models::rocket::Rocket;
 use fusekit_models::sensors::GpsFix;
+
+use crate::common::rd08::fixes_in;
 
 type InsEngine<B> = fusekit::Engine<Continuous<Ins>, InsSpace, NX, NE, NU, B>;
 
@@ -30,26 +29,15 @@ fn scenario() -> Scenario {
         .with_filter(KalmanConfig::default().with_gate_probability(Some(0.9999)))
 }
 
+/// The default 2 s case (the smoother and the gate do not change the sensing).
 fn case() -> &'static Rd08Case {
-    static CASE: OnceLock<Rd08Case> = OnceLock::new();
-    CASE.get_or_init(|| {
-        let s = scenario();
-        s.sense(s.fly(&Rocket::rd08().unwrap()).unwrap()).unwrap()
-    })
+    crate::common::rd08::case(scenario().duration_s)
 }
 
-/// The fixes a segment from IMU sample `a` to `b` fuses: those stamped in `(t_a, t_b]`, and
-/// at `t_a` too for the first segment (a later segment's start fix was fused by the one
-/// before); 1 ns tolerance, as the runner's.
+/// The fixes a segment from IMU sample `a` to `b` fuses.
 fn fixes(case: &Rd08Case, a: usize, b: usize) -> &[GpsFix] {
-    let (gps, imu) = (&case.log.gps, &case.log.imu);
-    let from = if a == 0 {
-        gps.partition_point(|f| f.t < imu[a].t - 1e-9)
-    } else {
-        gps.partition_point(|f| f.t <= imu[a].t + 1e-9)
-    };
-    let to = gps.partition_point(|f| f.t <= imu[b].t + 1e-9);
-    &gps[from..to.max(from)]
+    let imu = &case.log.imu;
+    fixes_in(&case.log.gps, imu[a].t, a == 0, imu[b].t)
 }
 
 /// Flies `filter` from IMU sample `a` to `b` with GPS, recording every step.

@@ -9,8 +9,9 @@ use fusekit_models::rd08::pad::{
     known_position, pad_truth, PadAlignment, RailAttitude, ZeroVelocity,
 };
 use fusekit_models::rd08::{CaseError, Rd08Case, Scenario};
-use fusekit_models::rocket::Rocket;
 use nalgebra::Vector3;
+
+use crate::common::rd08::{case, flight};
 
 fn scenario(duration_s: f64) -> Scenario {
     Scenario::default().with_duration_s(duration_s)
@@ -18,8 +19,7 @@ fn scenario(duration_s: f64) -> Scenario {
 
 #[test]
 fn the_pad_truth_is_static_and_reads_gravity_and_earth_rate() {
-    let flight = scenario(2.0).fly(&Rocket::rd08().unwrap()).unwrap();
-    let first = &flight.samples[0];
+    let first = &flight(2.0).samples[0];
     let pad = pad_truth(first, 3.0, 100.0);
     assert_eq!(pad.len(), 300);
     assert!((pad[0].t - (first.t - 3.0)).abs() < 1e-12);
@@ -41,8 +41,7 @@ fn the_pad_truth_is_static_and_reads_gravity_and_earth_rate() {
 
 #[test]
 fn pseudo_measurements_pass_the_conformance_suite() {
-    let s = scenario(6.0);
-    let case = s.sense(s.fly(&Rocket::rd08().unwrap()).unwrap()).unwrap();
+    let case = case(6.0);
     let states: Vec<_> = [0, 40, 300, 500].iter().map(|&k| case.truth[k]).collect();
     let rail = RailAttitude {
         q_rail: quaternion(&case.truth[0]),
@@ -93,9 +92,7 @@ fn bad_pad_configurations_and_missing_data_are_errors() {
     );
     // Logs that start at ignition cannot be aligned for 30 s before it.
     let cold = scenario(2.0);
-    let case = cold
-        .sense(cold.fly(&Rocket::rd08().unwrap()).unwrap())
-        .unwrap();
+    let case = case(cold.duration_s);
     let from_logs = Rd08Case::from_logs(
         &case.flight.samples,
         &case.log.imu,
@@ -122,15 +119,14 @@ fn an_aligned_flight_starts_calibrated() {
     let cold = scenario(10.0);
     let mut aligned = cold.clone();
     aligned.pad.duration_s = 20.0;
-    let flight = cold.fly(&Rocket::rd08().unwrap()).unwrap();
     let (cold_case, aligned_case) = (
-        cold.sense(flight.clone()).unwrap(),
-        aligned.sense(flight).unwrap(),
+        case(cold.duration_s),
+        aligned.sense(flight(cold.duration_s).clone()).unwrap(),
     );
     // The aligned log holds the wait: 20 s more IMU, the same truth from ignition.
     assert_eq!(aligned_case.log.imu.len(), cold_case.log.imu.len() + 2000);
     assert_eq!(aligned_case.truth, cold_case.truth);
-    let (run_cold, m_cold) = cold.run(&cold_case, true).unwrap();
+    let (run_cold, m_cold) = cold.run(cold_case, true).unwrap();
     let (run, m) = aligned.run(&aligned_case, true).unwrap();
     assert_eq!(run.pad.updates, 200, "10 Hz for 20 s");
     assert_eq!(run.pad.rejected, 0);
@@ -162,9 +158,7 @@ fn a_gps_fix_stamped_before_its_predecessor_is_refused_with_its_place() {
     use fusekit::run::RunError;
     let mut aligned = scenario(2.0);
     aligned.pad.duration_s = 2.0;
-    let case = aligned
-        .sense(aligned.fly(&Rocket::rd08().unwrap()).unwrap())
-        .unwrap();
+    let case = aligned.sense(flight(aligned.duration_s).clone()).unwrap();
     let ignition = case.flight.samples[0].t;
     let gps = &case.log.gps;
     let in_wait = gps.iter().position(|f| f.t > ignition - 1.0).unwrap();

@@ -6,8 +6,8 @@
 //!   and compared with the flights figure by figure, and the claims of the text below it;
 //! - the `--init drawn` claims of the 100-run campaign, on a smaller campaign derived from it.
 //!
-//! Each flight is flown once for the whole file (`OnceLock` fixtures); the measured figures
-//! are printed (`-- --nocapture`).
+//! Each flight is flown once per test binary (`tests/common`), each campaign once for the
+//! whole file (`OnceLock` fixtures); the measured figures are printed (`-- --nocapture`).
 
 use std::sync::OnceLock;
 
@@ -16,15 +16,14 @@ use fusekit::EngineKind;
 use fusekit_models::campaign::{reduce_row, RowSample};
 use fusekit_models::rd08::metrics::RunMetrics;
 use fusekit_models::rd08::{CaseError, InitialEstimate, Scenario};
-use fusekit_models::rocket::{Rocket, Trajectory};
+use fusekit_models::rocket::Trajectory;
 use fusekit_models::sensors::BiasModel;
 
 const ENGINES: [EngineKind; 3] = [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf];
 
 /// The paper's 52 s flight (the truth does not depend on the seed or the pad).
 fn flight() -> &'static Trajectory {
-    static FLIGHT: OnceLock<Trajectory> = OnceLock::new();
-    FLIGHT.get_or_init(|| Scenario::default().fly(&Rocket::rd08().unwrap()).unwrap())
+    crate::common::rd08::flight(Scenario::default().duration_s)
 }
 
 /// The columns of docs/rd08.md's pad-ablation table, in its order.
@@ -359,7 +358,7 @@ fn drawn() -> &'static [[Vec<RowSample>; 3]; 2] {
         let mut base = Scenario::default().with_duration_s(5.0);
         base.sensors.bias = BiasModel::Random;
         base.pad.duration_s = 20.0;
-        let flight = base.fly(&Rocket::rd08().unwrap()).unwrap();
+        let flight = crate::common::rd08::flight(base.duration_s);
         let campaign = MonteCarlo::new(DRAWN_RUNS).with_seed(1).run(|run| {
             let s = base.clone().with_seed(run.seed);
             let case = s.sense(flight.clone())?;

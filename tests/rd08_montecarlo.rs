@@ -25,7 +25,7 @@ use fusekit::EngineKind;
 use fusekit_models::campaign::{campaign_table, run_campaign, CampaignReport, CampaignRow};
 use fusekit_models::ins::NE;
 use fusekit_models::rd08::Scenario;
-use fusekit_models::rocket::{Rocket, Trajectory};
+use fusekit_models::rocket::Trajectory;
 use fusekit_models::sensors::BiasModel;
 
 const RUNS: usize = 20;
@@ -40,8 +40,7 @@ fn base() -> Scenario {
 }
 
 fn flight() -> &'static Trajectory {
-    static FLIGHT: OnceLock<Trajectory> = OnceLock::new();
-    FLIGHT.get_or_init(|| base().fly(&Rocket::rd08().unwrap()).unwrap())
+    crate::common::rd08::flight(base().duration_s)
 }
 
 fn campaign(scenario: &Scenario) -> CampaignReport {

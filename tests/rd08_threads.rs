@@ -10,7 +10,6 @@ use fusekit::montecarlo::MonteCarlo;
 use fusekit::EngineKind;
 use fusekit_models::campaign::{run_campaign, CampaignReport};
 use fusekit_models::rd08::Scenario;
-use fusekit_models::rocket::Rocket;
 use fusekit_models::sensors::BiasModel;
 
 /// The report as JSON with the timings zeroed: `serde_json` writes each `f64` so that it
@@ -31,11 +30,11 @@ fn the_rd08_campaign_is_the_same_on_one_and_two_threads() {
     let mut scenario = Scenario::default().with_duration_s(5.0).with_smoother(true);
     scenario.sensors.bias = BiasModel::Random;
     scenario.pad.duration_s = 2.0;
-    let flight = scenario.fly(&Rocket::rd08().unwrap()).unwrap();
+    let flight = crate::common::rd08::flight(scenario.duration_s);
     let engines = [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf];
     let report = |threads: usize| {
         let mc = MonteCarlo::new(4).with_seed(1).with_threads(threads);
-        run_campaign(&scenario, &flight, &engines, &mc, &()).unwrap()
+        run_campaign(&scenario, flight, &engines, &mc, &()).unwrap()
     };
     let (one, two) = (report(1), report(2));
     assert_eq!((one.threads, two.threads), (1, 2));

@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use crate::common::rd08::default_case;
+use crate::common::rd08::{default_case, fixes_in};
 use crate::common::{seeded, Scratch};
 
 use fusekit::manifold::{quat_normalize, quat_to_dcm};
@@ -760,17 +760,4 @@ fn checkpoint_and_resume_is_bitwise_identical() {
     // The configuration travels too.
     let text = toml::to_string(&gated()).unwrap();
     assert_eq!(Scenario::from_toml_str(&text).unwrap(), gated());
-}
-
-/// The fixes a run from `from` to `to` fuses: stamped after `from` (at it too for the
-/// first of chunked runs; a later chunk's start fix was fused by the chunk before), up to
-/// `to` (1 ns tolerance, as the runner's).
-fn fixes_in(gps: &[GpsFix], from: f64, first: bool, to: f64) -> &[GpsFix] {
-    let a = if first {
-        gps.partition_point(|f| f.t < from - 1e-9)
-    } else {
-        gps.partition_point(|f| f.t <= from + 1e-9)
-    };
-    let b = gps.partition_point(|f| f.t <= to + 1e-9);
-    &gps[a..b.max(a)]
 }

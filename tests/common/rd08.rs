@@ -7,6 +7,7 @@ use std::sync::{Mutex, OnceLock, PoisonError};
 
 use fusekit_models::rd08::{Rd08Case, Scenario};
 use fusekit_models::rocket::{Rocket, Trajectory};
+use fusekit_models::sensors::GpsFix;
 
 /// The RD-08 rocket's flight of `duration_s` seconds from ignition:
 /// `Scenario::fly` of any scenario with that duration (it reads nothing else of the
@@ -38,6 +39,20 @@ pub fn case(duration_s: f64) -> &'static Rd08Case {
 /// The paper's case: the default scenario, 52 s.
 pub fn default_case() -> &'static Rd08Case {
     case(Scenario::default().duration_s)
+}
+
+/// The fixes a run from `from` to `to` fuses, for a flight flown in segments (checkpointed,
+/// or checked chunk by chunk): stamped after `from` — at it too for the first segment (a
+/// later segment's start fix was fused by the segment before) — up to `to`, within the
+/// runner's 1 ns tolerance.
+pub fn fixes_in(gps: &[GpsFix], from: f64, first: bool, to: f64) -> &[GpsFix] {
+    let a = if first {
+        gps.partition_point(|f| f.t < from - 1e-9)
+    } else {
+        gps.partition_point(|f| f.t <= from + 1e-9)
+    };
+    let b = gps.partition_point(|f| f.t <= to + 1e-9);
+    &gps[a..b.max(a)]
 }
 
 /// One lazily filled value per duration (its bits), leaked so that it lives as long as the
