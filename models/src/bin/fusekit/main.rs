@@ -19,6 +19,11 @@ mod outputs;
 mod progress;
 mod run;
 mod simulate;
+// The library's scratch-folder guard, for the tests that write output folders: a folder
+// removed when its test ends, passed or panicked.
+#[cfg(test)]
+#[path = "../../test_files.rs"]
+mod test_files;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -180,21 +180,14 @@ impl Drop for Staging<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_files::{empty_dir, listing};
     use std::fs;
-
-    fn folder(name: &str) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("fusekit-outputs-{}-{name}", std::process::id()));
-        let _ = fs::remove_dir_all(&dir);
-        fs::create_dir_all(&dir).unwrap();
-        dir
-    }
 
     /// A command that fails after writing some of its outputs (its innovations write
     /// failed, say) leaves the output folder exactly as it was.
     #[test]
     fn a_failed_command_changes_no_output() {
-        let dir = folder("failed");
+        let dir = empty_dir("outputs-failed");
         fs::write(dir.join("estimates_ekf.csv"), "old estimates").unwrap();
         fs::write(dir.join("scenario.toml"), "old scenario").unwrap();
         let out = OutDir::prepare(&dir, &[], false).unwrap();
@@ -204,13 +197,8 @@ mod tests {
             Err("innovations_ekf.csv: disk full".into())
         };
         assert!(attempt().is_err());
-        let mut names: Vec<_> = fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().into_string().unwrap())
-            .collect();
-        names.sort();
         assert_eq!(
-            names,
+            listing(&dir),
             ["estimates_ekf.csv", "scenario.toml"],
             "no staging left"
         );
@@ -222,13 +210,12 @@ mod tests {
             fs::read_to_string(dir.join("scenario.toml")).unwrap(),
             "old scenario"
         );
-        fs::remove_dir_all(&dir).unwrap();
     }
 
     /// A commit moves every staged file into place and removes the run's stale outputs.
     #[test]
     fn a_commit_replaces_the_outputs_and_clears_stale_ones() {
-        let dir = folder("commit");
+        let dir = empty_dir("outputs-commit");
         fs::write(dir.join("estimates_ekf.csv"), "old").unwrap();
         fs::write(dir.join("innovations_ekf.csv"), "old").unwrap();
         fs::write(dir.join("notes.txt"), "the user's").unwrap();
@@ -251,7 +238,6 @@ mod tests {
             fs::read_to_string(dir.join("notes.txt")).unwrap(),
             "the user's"
         );
-        fs::remove_dir_all(&dir).unwrap();
     }
 
     /// The staging folder of a killed command (its process gone) is removed by the next
@@ -259,7 +245,7 @@ mod tests {
     #[test]
     #[cfg(target_os = "linux")]
     fn orphaned_staging_is_removed() {
-        let dir = folder("orphans");
+        let dir = empty_dir("outputs-orphans");
         // Process ids are below 2^22 on Linux (pid_max): u32::MAX - 1 runs nowhere.
         let dead = dir.join(format!("{STAGING_PREFIX}{}", u32::MAX - 1));
         fs::create_dir(&dead).unwrap();
@@ -271,6 +257,5 @@ mod tests {
         assert!(!dead.exists(), "the orphan stays");
         assert!(live.exists(), "pid 1's staging removed");
         drop(staging);
-        fs::remove_dir_all(&dir).unwrap();
     }
 }
