@@ -13,10 +13,10 @@ use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
 use fusekit::run::Recording;
 use fusekit::{Continuous, EngineKind, Filter, KalmanConfig, SmoothedEstimate, Smoother};
 use fusekit_models::ins::{Ins, InsSpace, NE, NU, NX};
-use fusekit_models::rd08::{run_flight, Estimate, FilterRun, Rd08Case, Scenario};
+use fusekit_models::rd08::{run_flight, FilterRun, Rd08Case, Scenario};
 use fusekit_models::sensors::GpsFix;
 
-use crate::common::rd08::fixes_in;
+use crate::common::rd08::{estimate_bits, fixes_in};
 
 type InsEngine<B> = fusekit::Engine<Continuous<Ins>, InsSpace, NX, NE, NU, B>;
 
@@ -55,15 +55,6 @@ fn fly<B: Backend>(filter: &mut InsEngine<B>, case: &Rd08Case, a: usize, b: usiz
         &mut (),
     )
     .unwrap()
-}
-
-fn estimate_bits(e: &Estimate) -> Vec<u64> {
-    [e.t]
-        .iter()
-        .chain(&e.x)
-        .chain(&e.p)
-        .map(|v| v.to_bits())
-        .collect()
 }
 
 fn smoothed_bits(s: &[SmoothedEstimate<NX, NE>]) -> Vec<u64> {

@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use crate::common::rd08::{default_case, fixes_in};
+use crate::common::rd08::{default_case, estimate_bits, fixes_in};
 use crate::common::{seeded, Scratch};
 
 use fusekit::manifold::{quat_normalize, quat_to_dcm};
@@ -730,14 +730,12 @@ fn assert_bitwise_equal<F: Filter<NX, NE, 6> + serde::Serialize>(
     );
     assert_eq!(ra.estimates.len(), rb.estimates.len());
     for (x, y) in ra.estimates.iter().zip(&rb.estimates) {
-        let bits = |e: &fusekit_models::rd08::Estimate| {
-            e.x.iter()
-                .chain(e.p.iter())
-                .chain([&e.t])
-                .map(|v| v.to_bits())
-                .collect::<Vec<_>>()
-        };
-        assert_eq!(bits(x), bits(y), "{label}: estimate at t = {} differs", x.t);
+        assert_eq!(
+            estimate_bits(x),
+            estimate_bits(y),
+            "{label}: estimate at t = {} differs",
+            x.t
+        );
     }
     assert_eq!(
         ra.innovations, rb.innovations,

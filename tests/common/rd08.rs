@@ -5,7 +5,7 @@
 
 use std::sync::{Mutex, OnceLock, PoisonError};
 
-use fusekit_models::rd08::{Rd08Case, Scenario};
+use fusekit_models::rd08::{Estimate, Rd08Case, Scenario};
 use fusekit_models::rocket::{Rocket, Trajectory};
 use fusekit_models::sensors::GpsFix;
 
@@ -53,6 +53,17 @@ pub fn fixes_in(gps: &[GpsFix], from: f64, first: bool, to: f64) -> &[GpsFix] {
     };
     let b = gps.partition_point(|f| f.t <= to + 1e-9);
     &gps[a..b.max(a)]
+}
+
+/// The bits of an estimate's time, state and covariance: equal bits, the same estimate
+/// (where `==` would also take `-0.0` for `0.0`).
+pub fn estimate_bits(e: &Estimate) -> Vec<u64> {
+    [e.t]
+        .iter()
+        .chain(&e.x)
+        .chain(&e.p)
+        .map(|v| v.to_bits())
+        .collect()
 }
 
 /// One lazily filled value per duration (its bits), leaked so that it lives as long as the
