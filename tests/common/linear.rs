@@ -33,7 +33,7 @@ impl DiscreteProcessModel<4, 2> for CvPlane {
     }
 }
 
-/// [`CvPlane`]'s position, `z = [pₓ, p_y] + v`, `v ~ N(0, r)`.
+/// [`CvPlane`]'s position, `z = [pₓ, p_y] + w`, `w ~ N(0, r)`.
 pub struct PlanePosition {
     pub r: Matrix2<f64>,
 }
@@ -63,7 +63,7 @@ impl ProcessModel<2, 1> for CvLine {
     }
 }
 
-/// The position of a body on a line, x = [p, v]: `z = p + v`, `v ~ N(0, variance)`.
+/// The position of a body on a line, x = [p, v]: `z = p + w`, `w ~ N(0, variance)`.
 pub struct LinePosition {
     pub variance: f64,
 }
