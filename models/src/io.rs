@@ -1019,6 +1019,9 @@ fn sync_directory(path: &Path) {
 /// ```
 /// # let dir = std::env::temp_dir().join(format!("fusekit-doc-atomic-{}", std::process::id()));
 /// # std::fs::create_dir_all(&dir).unwrap();
+/// # struct Removed(std::path::PathBuf);
+/// # impl Drop for Removed { fn drop(&mut self) { let _ = std::fs::remove_dir_all(&self.0); } }
+/// # let _removed = Removed(dir.clone());
 /// use std::io::Write;
 /// let path = dir.join("notes.txt");
 /// fusekit_models::io::write_atomic(&path, |w| w.write_all(b"first")).unwrap();
@@ -1028,7 +1031,6 @@ fn sync_directory(path: &Path) {
 /// });
 /// assert!(failed.is_err());
 /// assert_eq!(std::fs::read(&path).unwrap(), b"first");
-/// # std::fs::remove_dir_all(&dir).unwrap();
 /// ```
 pub fn write_atomic(
     path: &Path,
