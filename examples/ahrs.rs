@@ -1,4 +1,4 @@
-//! # AHRS: three engines, their smoothers, and a Monte Carlo consistency check
+//! # AHRS: every engine, its smoother, and a Monte Carlo consistency check
 //!
 //! The framework's second reference model (`fusekit_models::ahrs`): a quaternion attitude
 //! and gyro-bias filter driven by a 200 Hz gyro, aided by a 200 Hz accelerometer and a
@@ -7,7 +7,7 @@
 //! of `models/src/ahrs.rs`, before the evaluation and the truth simulation — is about a
 //! hundred lines of code.
 //!
-//! One case first: the EKF, the error-state EKF and the UKF, built by one
+//! One case first: the EKF, the error-state EKF, the UKF and the two iterated EKFs, built by one
 //! `FilterBuilder` from one tangent `P₀` (5° attitude, 0.57°/s bias; the start drawn from
 //! `N(x₀, P₀)` with the run's seed), each run through `fusekit::run::run` and smoothed
 //! (RTS / URTS). Then a seeded Monte Carlo of `--runs` cases (run `i` on seed `--seed + i`)
@@ -61,7 +61,7 @@ struct Scored {
     nis: Option<[Vec<f64>; 2]>,
 }
 
-/// Runs every engine and its smoother on `case`: six rows, engine by engine.
+/// Runs every engine and its smoother on `case`: two rows per engine, engine by engine.
 fn fly_all(case: &mut Case, recording: Recording) -> Result<Vec<Scored>, String> {
     let config = RunConfig::default().with_recording(recording);
     let score = |estimates: &[Estimate<N, D>], case: &Case| {
@@ -73,7 +73,7 @@ fn fly_all(case: &mut Case, recording: Recording) -> Result<Vec<Scored>, String>
         )
         .map_err(|e| e.to_string())
     };
-    let mut rows = Vec::with_capacity(6);
+    let mut rows = Vec::with_capacity(2 * EngineKind::ALL.len());
     for kind in EngineKind::ALL {
         let mut filter = case
             .builder()

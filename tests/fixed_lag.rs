@@ -98,3 +98,35 @@ fn a_lag_that_is_not_positive_and_finite_is_refused() {
         assert!(e.to_string().contains("fixed lag"), "{e}");
     }
 }
+
+/// A fixed-lag smoother checkpointed mid-run goes on as if uninterrupted; a file whose lag
+/// is not positive is refused.
+#[test]
+fn a_checkpoint_resumes_to_the_bit_and_a_bad_lag_is_refused() {
+    let mut a = FixedLag::new(builder().build(EngineKind::Eskf).unwrap(), LAG).unwrap();
+    let step = |f: &mut FixedLag<_>, k: usize| {
+        f.predict(&Vector1::new(0.1 * (k as f64).sin()), DT)
+            .unwrap();
+        f.update(&POSITION, &Vector1::new(k as f64 * DT)).unwrap();
+    };
+    for k in 1..=30 {
+        step(&mut a, k);
+    }
+    let text = serde_json::to_string(&a).unwrap();
+    let mut b: FixedLag<fusekit::Engine<Continuous<CvLine>, Euclidean, 2, 2, 1>> =
+        serde_json::from_str(&text).unwrap();
+    for k in 31..=60 {
+        step(&mut a, k);
+        step(&mut b, k);
+        let (x, y) = (a.lagged().unwrap().unwrap(), b.lagged().unwrap().unwrap());
+        assert_eq!(bits(&x), bits(&y), "step {k}");
+    }
+    let zero = text.replace(&format!("\"lag\":{LAG}"), "\"lag\":0.0");
+    assert_ne!(zero, text);
+    let e =
+        serde_json::from_str::<FixedLag<fusekit::Engine<Continuous<CvLine>, Euclidean, 2, 2, 1>>>(
+            &zero,
+        )
+        .unwrap_err();
+    assert!(e.to_string().contains("fixed lag"), "{e}");
+}

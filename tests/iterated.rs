@@ -10,7 +10,7 @@ use fusekit::{
     Continuous, Euclidean, Filter, FilterBuilder, IteratedUpdate, KalmanConfig, MeasurementModel,
     ProcessModel, ProcessNoise, Scalar, StateSpace,
 };
-use fusekit::{Dual, EngineKind};
+use fusekit::{Dual, EngineKind, UkfConfig};
 use fusekit_models::ahrs::{self, Magnetometer};
 use nalgebra::{SMatrix, SVector, Vector2};
 
@@ -93,9 +93,15 @@ where
 
 #[test]
 fn on_a_linear_model_the_iterated_update_is_the_ekf_update_in_one_iteration() {
-    for kind in [EngineKind::Ekf, EngineKind::Eskf] {
+    for (kind, iterated_kind) in [
+        (EngineKind::Ekf, EngineKind::Iekf),
+        (EngineKind::Eskf, EngineKind::Ieskf),
+    ] {
         let mut plain = builder(4.0).build(kind).unwrap();
-        let mut iter = builder(4.0).config(iterated()).build(kind).unwrap();
+        let mut iter = builder(4.0)
+            .config(iterated())
+            .build(iterated_kind)
+            .unwrap();
         for k in 0..50 {
             let z = Vector2::new(7.0 + 0.1 * (k as f64).sin(), -9.0 + 0.2 * (k as f64).cos());
             for f in [&mut plain, &mut iter] {
@@ -126,7 +132,7 @@ fn on_a_nonlinear_model_the_iterated_update_reaches_the_maximum_a_posteriori_est
     let prior = Vector2::new(3.0, 4.0);
     let p = SMatrix::<f64, 2, 2>::from_diagonal_element(p0);
     let mut ekf = builder(p0).ekf().unwrap();
-    let mut iekf = builder(p0).config(iterated()).ekf().unwrap();
+    let mut iekf = builder(p0).config(iterated()).iekf().unwrap();
     let a = ekf.update(&Ranges, &z).unwrap();
     let b = iekf.update(&Ranges, &z).unwrap();
     // The gate sees the same innovation: the prior's.
@@ -157,11 +163,18 @@ fn on_a_nonlinear_model_the_iterated_update_reaches_the_maximum_a_posteriori_est
 
 #[test]
 fn the_step_halving_never_raises_the_cost() {
-    // A prior far from the measurement: the full Gauss–Newton steps overshoot.
-    let z = Vector2::new(0.5, 95.0);
-    let p0 = 400.0;
+    // A prior 3 σ from what the ranges say: the EKF's full step overshoots (it costs more
+    // than the prior), so the iterated update must halve it.
+    let z = Vector2::new(2.0, 70.0);
+    let p0 = 9.0;
     let prior = Vector2::new(3.0, 4.0);
     let p = SMatrix::<f64, 2, 2>::from_diagonal_element(p0);
+    let cost_at =
+        |x: SVector<f64, 2>| cost_and_gradient(&Euclidean, &Ranges, &z, &prior, &p, &(x - prior)).0;
+    let mut ekf = builder(p0).ekf().unwrap();
+    ekf.update(&Ranges, &z).unwrap();
+    let (at_prior, ekf_cost) = (cost_at(prior), cost_at(ekf.estimate()));
+    assert!(ekf_cost > at_prior, "EKF {ekf_cost} vs prior {at_prior}");
     let costs: Vec<f64> = (1..=8)
         .map(|n| {
             let config = KalmanConfig::default().with_iterated(Some(
@@ -169,20 +182,48 @@ fn the_step_halving_never_raises_the_cost() {
                     .with_max_iterations(n)
                     .with_tolerance(0.0),
             ));
-            let mut f = builder(p0).config(config).ekf().unwrap();
+            let mut f = builder(p0).config(config).iekf().unwrap();
             f.update(&Ranges, &z).unwrap();
-            cost_and_gradient(&Euclidean, &Ranges, &z, &prior, &p, &(f.estimate() - prior)).0
+            cost_at(f.estimate())
         })
         .collect();
-    let at_prior = cost_and_gradient(&Euclidean, &Ranges, &z, &prior, &p, &SVector::zeros()).0;
-    assert!(costs[0] <= at_prior, "{costs:?} vs {at_prior}");
+    // One iteration is the EKF's update; from two on, every step is a halved one.
+    assert_eq!(costs[0].to_bits(), ekf_cost.to_bits());
+    assert!(costs[1] < at_prior, "{costs:?} vs {at_prior}");
     // Non-increasing up to round-off: at convergence two evaluations of the same cost (the
     // engine's, through Cholesky solves, and this one, through inverses) differ in the last
     // bits, a few tens of ε relative for a sum of four terms.
-    for w in costs.windows(2) {
+    for w in costs[1..].windows(2) {
         assert!(w[1] <= w[0] * (1.0 + 1e-14), "the cost rose: {costs:?}");
     }
-    assert!(costs[7] < 0.5 * costs[0], "{costs:?}");
+    assert!(costs[7] < 0.5 * costs[1], "{costs:?}");
+}
+
+/// A state known exactly (a zero variance) and no process noise: the iterated update needs
+/// no inverse of `P` and updates as the EKF does where the model is linear.
+#[test]
+fn a_singular_prior_covariance_iterates_as_the_ekf_updates() {
+    let b = FilterBuilder::new(Continuous::new(AtRest), Euclidean)
+        .initial(
+            Vector2::new(3.0, 4.0),
+            SMatrix::from_diagonal(&Vector2::new(4.0, 0.0)),
+        )
+        .noise(ProcessNoise::additive(SMatrix::zeros()))
+        .config(iterated());
+    let (mut ekf, mut iekf) = (b.ekf().unwrap(), b.iekf().unwrap());
+    let z = Vector2::new(7.5, -9.0);
+    let (a, c) = (
+        ekf.update(&Linear, &z).unwrap(),
+        iekf.update(&Linear, &z).unwrap(),
+    );
+    assert_eq!(c.iterations, 1);
+    assert_eq!(a.nis.to_bits(), c.nis.to_bits());
+    assert_eq!(ekf.estimate(), iekf.estimate());
+    assert_eq!(iekf.estimate()[1], 4.0, "the known coordinate is not moved");
+    // And on the ranges, nonlinear in the free coordinate, it converges.
+    let record = iekf.update(&Ranges, &Vector2::new(5.2, 45.0)).unwrap();
+    assert!(record.iterations >= 1);
+    assert!(iekf.estimate().iter().all(|v| v.is_finite()));
 }
 
 #[test]
@@ -200,13 +241,8 @@ fn on_the_quaternion_the_iterated_error_state_update_is_stationary_in_the_tangen
     let truth = space.plus(&prior, &(turn * (40f64.to_radians() / turn.norm())));
     let z = mag.measure(&truth);
     let p = ahrs::initial_covariance(1.0, 0.01);
-    let build = |config| {
-        ahrs::builder(&sensors, prior, p)
-            .config(config)
-            .eskf()
-            .unwrap()
-    };
-    let (mut eskf, mut ieskf) = (build(KalmanConfig::default()), build(iterated()));
+    let builder = ahrs::builder(&sensors, prior, p).config(iterated());
+    let (mut eskf, mut ieskf) = (builder.eskf().unwrap(), builder.ieskf().unwrap());
     eskf.update(&mag, &z).unwrap();
     let record = ieskf.update(&mag, &z).unwrap();
     let at = |x: &SVector<f64, 7>| {
@@ -230,10 +266,15 @@ fn invalid_iteration_settings_and_an_iterated_ukf_are_refused() {
         IteratedUpdate::default().with_tolerance(f64::NAN),
     ] {
         let config = KalmanConfig::default().with_iterated(Some(bad));
-        let e = builder(1.0).config(config).ekf().unwrap_err();
+        let e = builder(1.0).config(config).iekf().unwrap_err();
         assert!(e.to_string().contains("iterated update"), "{e}");
     }
-    let e = builder(1.0).config(iterated()).ukf().unwrap_err();
+    // The UKF has no iterated update: asked for one directly, it refuses; the builder's
+    // `ukf()` does not iterate whatever the policy says.
+    let ukf = builder(1.0).config(iterated()).ukf().unwrap();
+    let e = ukf
+        .with_config(UkfConfig::default().with_kalman(iterated()))
+        .unwrap_err();
     assert!(e.to_string().contains("no iterated update"), "{e}");
     // In a config file, with its keys checked.
     let config: KalmanConfig = toml::from_str("iterated = { max_iterations = 4 }").unwrap();

@@ -243,3 +243,30 @@ fn regularisation_survives_a_degenerate_cloud() {
     assert!(pf.covariance().iter().all(|v| v.is_finite()));
     fly(&mut pf);
 }
+
+/// The piecewise-constant-acceleration `Q = σ² g gᵀ` (g = [Δt²/2, Δt]) is rank one: the
+/// particles take it through its eigen square root, and their spread after one step from
+/// a point is that `Q`, to the Monte Carlo error of 20 000 particles.
+#[test]
+fn a_rank_one_process_noise_is_drawn_as_it_is() {
+    let g = Vector2::new(0.5 * DT * DT, DT);
+    let q = g * g.transpose() * 0.09;
+    let mut pf = FilterBuilder::new(Discrete(Line), Euclidean)
+        .initial(Vector2::new(0.0, 1.0), SMatrix::zeros())
+        .noise(ProcessNoise::per_step(q))
+        .particle_config(
+            ParticleConfig::default()
+                .with_particles(20_000)
+                .with_seed(2),
+        )
+        .particle()
+        .unwrap();
+    pf.predict(&Vector1::new(0.0), DT).unwrap();
+    let cov = pf.covariance();
+    // Each entry of a sample covariance of n Gaussian draws has a standard error of at most
+    // √(2/n) of the variances' scale: 6 of those.
+    let bound = 6.0 * (2.0 / 20_000f64).sqrt() * q.amax();
+    assert!((cov - q).amax() < bound, "{cov} vs {q}");
+    // Rank one: the spread has no second direction.
+    assert!(cov.determinant().abs() < 1e-9 * q.amax().powi(2));
+}

@@ -325,7 +325,9 @@ impl<P, Sp, const N: usize, const D: usize, const U: usize> FilterBuilder<P, Sp,
         self
     }
 
-    /// The numerical policy (gate, update form, normalisation, reset), for every engine.
+    /// The numerical policy (gate, update form, normalisation, reset, the iterated
+    /// engines' settings) of the Kalman engines and the UKF; the particle filter has its
+    /// own, gate included ([`FilterBuilder::particle_config`]).
     pub fn config(mut self, config: KalmanConfig) -> Self {
         self.kalman = config;
         self
@@ -402,25 +404,47 @@ where
         })
     }
 
-    /// The additive EKF.
+    /// The additive EKF (its update not iterated, whatever the policy's
+    /// [`KalmanConfig::iterated`]).
     pub fn ekf(&self) -> Result<Ekf<P, Sp, N, D, U>> {
+        self.additive(None)
+    }
+
+    /// The iterated EKF: the policy's [`KalmanConfig::iterated`], or
+    /// [`IteratedUpdate::default`].
+    pub fn iekf(&self) -> Result<Ekf<P, Sp, N, D, U>> {
+        self.additive(Some(self.kalman.iterated.unwrap_or_default()))
+    }
+
+    /// The error-state EKF (not iterated).
+    pub fn eskf(&self) -> Result<Eskf<P, Sp, N, D, U>> {
+        self.error_state(None)
+    }
+
+    /// The iterated error-state EKF: the policy's [`KalmanConfig::iterated`], or
+    /// [`IteratedUpdate::default`].
+    pub fn ieskf(&self) -> Result<Eskf<P, Sp, N, D, U>> {
+        self.error_state(Some(self.kalman.iterated.unwrap_or_default()))
+    }
+
+    fn additive(&self, iterated: Option<IteratedUpdate>) -> Result<Ekf<P, Sp, N, D, U>> {
         let (x0, p0, noise) = self.parts()?;
         let (prop, space) = (self.propagator.clone(), self.space.clone());
         let mut f = match p0 {
             InitialCovariance::Tangent(p) => Ekf::ekf(prop, space, x0, *p, noise, self.t0)?,
             InitialCovariance::Ambient(p) => Ekf::ekf_ambient(prop, space, x0, *p, noise, self.t0)?,
         }
-        .with_config(self.kalman)?;
+        .with_config(self.kalman.with_iterated(iterated))?;
         f.record_history(self.record_history);
         Ok(f)
     }
 
-    /// The error-state EKF.
-    pub fn eskf(&self) -> Result<Eskf<P, Sp, N, D, U>> {
+    fn error_state(&self, iterated: Option<IteratedUpdate>) -> Result<Eskf<P, Sp, N, D, U>> {
         let (x0, p0, noise) = self.parts()?;
         let p0 = self.tangent_p0(&x0, p0)?;
         let (prop, space) = (self.propagator.clone(), self.space.clone());
-        let mut f = Eskf::eskf(prop, space, x0, p0, noise, self.t0)?.with_config(self.kalman)?;
+        let config = self.kalman.with_iterated(iterated);
+        let mut f = Eskf::eskf(prop, space, x0, p0, noise, self.t0)?.with_config(config)?;
         f.record_history(self.record_history);
         Ok(f)
     }
@@ -433,7 +457,7 @@ where
         let mut f = Ukf::new(prop, space, x0, p0, noise, self.t0)?.with_config(UkfConfig {
             sigma_points: self.sigma_points,
             repair: self.repair,
-            kalman: self.kalman,
+            kalman: self.kalman.with_iterated(None),
         })?;
         f.record_history(self.record_history);
         Ok(f)
@@ -453,21 +477,33 @@ where
     }
 
     /// The engine named by `kind`. The iterated engines take the policy's
-    /// [`KalmanConfig::iterated`], or [`IteratedUpdate::default`] if it sets none.
+    /// [`KalmanConfig::iterated`], or [`IteratedUpdate::default`] if it sets none; the
+    /// others do not iterate whatever it says.
+    ///
+    /// ```
+    /// # use fusekit::{Continuous, EngineKind, Euclidean, FilterBuilder, IteratedUpdate, KalmanConfig, ProcessModel, ProcessNoise, Scalar};
+    /// # use nalgebra::{SMatrix, SVector};
+    /// # #[derive(Clone)]
+    /// # struct Still;
+    /// # impl ProcessModel<1, 1> for Still {
+    /// #     fn derivative<S: Scalar>(&self, _x: &SVector<S, 1>, _u: &SVector<S, 1>, _t: f64) -> SVector<S, 1> { SVector::zeros() }
+    /// # }
+    /// let config = KalmanConfig::default().with_iterated(Some(IteratedUpdate::default()));
+    /// let builder = FilterBuilder::new(Continuous::new(Still), Euclidean)
+    ///     .initial(SVector::<f64, 1>::zeros(), SMatrix::<f64, 1, 1>::identity())
+    ///     .noise(ProcessNoise::from_inputs(SMatrix::<f64, 1, 1>::new(0.1)))
+    ///     .config(config);
+    /// for kind in EngineKind::ALL {
+    ///     assert_eq!(builder.build(kind).unwrap().kind(), kind);
+    /// }
+    /// ```
     pub fn build(&self, kind: EngineKind) -> Result<Engine<P, Sp, N, D, U>> {
-        let iterated = || {
-            let mut b = self.clone();
-            b.kalman
-                .iterated
-                .get_or_insert_with(IteratedUpdate::default);
-            b
-        };
         Ok(match kind {
             EngineKind::Ekf => Engine::Ekf(self.ekf()?),
             EngineKind::Eskf => Engine::Eskf(self.eskf()?),
             EngineKind::Ukf => Engine::Ukf(self.ukf()?),
-            EngineKind::Iekf => Engine::Ekf(iterated().ekf()?),
-            EngineKind::Ieskf => Engine::Eskf(iterated().eskf()?),
+            EngineKind::Iekf => Engine::Ekf(self.iekf()?),
+            EngineKind::Ieskf => Engine::Eskf(self.ieskf()?),
         })
     }
 

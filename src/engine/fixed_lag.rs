@@ -19,9 +19,10 @@ use crate::model::MeasurementModel;
 /// An engine smoothed with a fixed lag. It is a [`Filter`] (predict and update forward to
 /// the engine); [`FixedLag::lagged`] is the smoothed estimate one lag back.
 ///
-/// The record covers between one and two lags (it is trimmed by a lag whenever it reaches
-/// two), so its memory is bounded by the lag, not by the run's length; each
-/// [`FixedLag::lagged`] costs one backward pass over it.
+/// The record covers between one and two lags (it is trimmed to one whenever it reaches
+/// two; a step longer than the lag adds that step), so its memory is bounded by the steps
+/// in two lags, not by the run's length; each [`FixedLag::lagged`] costs one backward pass
+/// over it.
 ///
 /// ```
 /// use fusekit::engine::FixedLag;
@@ -56,6 +57,7 @@ use crate::model::MeasurementModel;
 /// assert!(lagged.p[(0, 0)] < smoother.covariance()[(0, 0)]);
 /// ```
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(try_from = "FixedLagFile<F>")]
 pub struct FixedLag<F> {
     filter: F,
     lag: f64,
@@ -63,6 +65,49 @@ pub struct FixedLag<F> {
     begun: f64,
     /// The time the record covers from (when it began, or a lag before its last trim).
     start: f64,
+}
+
+/// [`FixedLag`] as read from a file: its lag checked as [`FixedLag::new`] checks it.
+#[derive(Deserialize)]
+struct FixedLagFile<F> {
+    filter: F,
+    lag: f64,
+    begun: f64,
+    start: f64,
+}
+
+impl<F> TryFrom<FixedLagFile<F>> for FixedLag<F> {
+    type Error = String;
+
+    fn try_from(file: FixedLagFile<F>) -> std::result::Result<Self, String> {
+        check_lag(file.lag).map_err(|e| e.to_string())?;
+        if !(file.begun.is_finite() && file.start.is_finite()) {
+            return Err("fixed lag: the record's start times must be finite".into());
+        }
+        Ok(Self {
+            filter: file.filter,
+            lag: file.lag,
+            begun: file.begun,
+            start: file.start,
+        })
+    }
+}
+
+/// An error unless the lag is positive and finite.
+fn check_lag(lag_s: f64) -> Result<()> {
+    if lag_s > 0.0 && lag_s.is_finite() {
+        Ok(())
+    } else {
+        Err(FilterError::InvalidConfig {
+            what: format!("fixed lag {lag_s} s must be positive and finite"),
+        })
+    }
+}
+
+/// How close to `t − lag` a recorded time counts as at it: a grid's round-off, relative to
+/// the lag and to the times themselves (epoch stamps carry ~1e-7 s of it).
+fn tolerance(lag: f64, t: f64) -> f64 {
+    (1e-9 * lag.max(1.0)).max(4.0 * f64::EPSILON * t.abs())
 }
 
 impl<F> FixedLag<F> {
@@ -94,11 +139,7 @@ impl<F> FixedLag<F> {
     where
         F: Filter<N, D, U> + Smoother<N, D>,
     {
-        if !(lag_s > 0.0 && lag_s.is_finite()) {
-            return Err(FilterError::InvalidConfig {
-                what: format!("fixed lag {lag_s} s must be positive and finite"),
-            });
-        }
+        check_lag(lag_s)?;
         filter.record_history(true);
         let begun = filter.time();
         Ok(Self {
@@ -111,15 +152,17 @@ impl<F> FixedLag<F> {
 
     /// The smoothed estimate at the last recorded time at or before `t − lag` (`t` the
     /// filter's time), given every measurement up to `t`; `None` until the run is a lag
-    /// long. Times within `1e-9` of the lag count as at it (a grid's round-off).
+    /// long. A time within round-off of `t − lag` (1e-9 of the lag, or a few ulps of `t`)
+    /// counts as at it.
     pub fn lagged<const N: usize, const D: usize, const U: usize>(
         &self,
     ) -> Result<Option<SmoothedEstimate<N, D>>>
     where
         F: Filter<N, D, U> + Smoother<N, D>,
     {
-        let target = self.filter.time() - self.lag;
-        let tolerance = 1e-9 * self.lag.max(1.0);
+        let t = self.filter.time();
+        let target = t - self.lag;
+        let tolerance = tolerance(self.lag, t);
         if self.begun > target + tolerance {
             return Ok(None);
         }

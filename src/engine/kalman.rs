@@ -349,7 +349,7 @@ where
         }
         let (dx, h, gain, ph) = match self.config.iterated {
             Some(it) if it.max_iterations > 1 => {
-                let (dx, h, iterations) = self.iterate(model, z, &r, it, gain * nu, nu)?;
+                let (dx, h, iterations) = self.iterate(model, z, &r, it, (h, nu, s), gain * nu)?;
                 record.iterations = iterations;
                 let (ph, s) = self.backend.innovation(&h, &self.p, &r);
                 let (_, gain) =
@@ -388,10 +388,15 @@ where
     }
 
     /// The iterated update's Gauss–Newton loop ([`IteratedUpdate`]) in the chart at the
-    /// prior `x̂`, from the EKF's step `first` (innovation `nu` at `x̂`):
-    /// the final correction `δ`, the Jacobian of `h(x̂ ⊞ δ)` at it, and the linearisations
-    /// used.
-    #[allow(clippy::too_many_arguments)]
+    /// prior `x̂`, from the linearisation at `x̂` (`H`, `ν`, `S`) and the EKF's step
+    /// `first`: the final correction `δ`, the Jacobian of `h(x̂ ⊞ δ)` at it, and the steps
+    /// taken.
+    ///
+    /// Every iterate is `δ = P a` (each Gauss–Newton target is `P Hᵀ S⁻¹ y`, and a halved
+    /// step stays on the segment), so the prior term of the cost, `δᵀ P⁻¹ δ = aᵀ δ`, needs
+    /// no inverse of `P`: a singular `P` (a state known exactly) iterates as the EKF
+    /// updates. Without a Cholesky factor of `R` (a constraint) the cost is not defined and
+    /// the steps are taken whole.
     #[inline(always)]
     fn iterate<H, const M: usize>(
         &mut self,
@@ -399,71 +404,89 @@ where
         z: &SVector<f64, M>,
         r: &SMatrix<f64, M, M>,
         it: IteratedUpdate,
+        (h, nu, s): (SMatrix<f64, M, K>, SVector<f64, M>, SMatrix<f64, M, M>),
         first: SVector<f64, K>,
-        nu: SVector<f64, M>,
     ) -> Result<(SVector<f64, K>, SMatrix<f64, M, K>, u32)>
     where
         H: MeasurementModel<N, M>,
     {
-        let r_chol = r.cholesky().ok_or(FilterError::NotPositiveDefinite {
-            which: "measurement noise R",
-        })?;
-        let p_chol = self.p.cholesky().ok_or(FilterError::NotPositiveDefinite {
-            which: "prior covariance P (iterated update)",
-        })?;
-        let sd = self.p.diagonal().map(f64::sqrt);
-        let cost = |delta: &SVector<f64, K>, nu: &SVector<f64, M>| {
-            nu.dot(&r_chol.solve(nu)) + delta.dot(&p_chol.solve(delta))
+        let r_chol = r.cholesky();
+        // The cost at `δ = P a` with innovation `ν` there; +∞ where `h` is not finite.
+        let cost = |a: &SVector<f64, K>, delta: &SVector<f64, K>, nu: &SVector<f64, M>| {
+            r_chol.as_ref().map(|c| nu.dot(&c.solve(nu)) + a.dot(delta))
         };
-        // The model at x̂ ⊞ δ: h(x̂ ⊞ δ) and its Jacobian in δ.
+        // `h(x̂ ⊞ δ)`'s Jacobian in δ and the innovation there, if finite.
         let linearise = |delta: &SVector<f64, K>| {
             let (zhat, h) = jacobian(delta, |d| {
                 model.measure(&self.chart.plus(&lift::<Dual<K>, N>(&self.x), d))
             });
-            check_finite("predicted measurement (iterated update)", zhat.as_slice())?;
             let nu = model.residual(z, &zhat);
-            check_finite("innovation (iterated update)", nu.as_slice())?;
-            Ok::<_, FilterError>((h, nu))
+            let finite = nu.iter().chain(h.iter()).all(|v| v.is_finite());
+            finite.then_some((h, nu))
         };
-        let mut delta = SVector::<f64, K>::zeros();
-        let mut cost_at = cost(&delta, &nu);
-        let mut target = first;
+        // `a` of a Gauss–Newton target `P Hᵀ S⁻¹ y`.
+        let weights = |h: &SMatrix<f64, M, K>, s: &SMatrix<f64, M, M>, y: &SVector<f64, M>| {
+            s.cholesky().map(|c| h.transpose() * c.solve(y)).ok_or(
+                FilterError::NotPositiveDefinite {
+                    which: "innovation covariance S (iterated update)",
+                },
+            )
+        };
+        let sd = self.p.diagonal().map(|v| v.max(0.0).sqrt());
+        let (mut delta, mut a) = (SVector::<f64, K>::zeros(), SVector::<f64, K>::zeros());
+        let mut h_at = h;
+        let mut cost_at = cost(&a, &delta, &nu);
+        let (mut target, mut a_target) = (first, weights(&h, &s, &nu)?);
         let mut iterations = 0;
         loop {
-            // A Gauss–Newton step, halved while it raises the cost.
-            let step = target - delta;
+            // A Gauss–Newton step, halved while it raises the cost (or leaves `h`'s
+            // domain); one that cannot be made to lower it is not taken.
+            let (step, a_step) = (target - delta, a_target - a);
             let mut alpha = 1.0;
-            let (mut next, mut h_next, mut nu_next);
-            let mut halvings = 0;
-            loop {
-                next = delta + step * alpha;
-                (h_next, nu_next) = linearise(&next)?;
-                let c = cost(&next, &nu_next);
-                if c <= cost_at || halvings == IteratedUpdate::MAX_HALVINGS {
-                    cost_at = c;
-                    break;
+            let mut accepted = None;
+            for _ in 0..=IteratedUpdate::MAX_HALVINGS {
+                let (next, a_next) = (delta + step * alpha, a + a_step * alpha);
+                if let Some((h_next, nu_next)) = linearise(&next) {
+                    let c = cost(&a_next, &next, &nu_next);
+                    let lower = match (c, cost_at) {
+                        (Some(c), Some(at)) => c <= at,
+                        _ => true,
+                    };
+                    if lower {
+                        accepted = Some((next, a_next, h_next, nu_next, c));
+                        break;
+                    }
                 }
                 alpha *= 0.5;
-                halvings += 1;
             }
-            delta = next;
+            let Some((next, a_next, h_next, nu_next, c)) = accepted else {
+                return Ok((delta, h_at, iterations.max(1)));
+            };
+            (delta, a, h_at, cost_at) = (next, a_next, h_next, c);
             iterations += 1;
             if iterations >= it.max_iterations {
-                return Ok((delta, h_next, iterations));
+                return Ok((delta, h_at, iterations));
             }
-            // The next step: the gain at δ applied to the innovation linearised there. One
+            // The next target: the gain at δ applied to the innovation linearised there. One
             // below the tolerance is not taken (for a linear model, the first step is the
             // EKF's and the second is zero).
-            let (ph, s) = self.backend.innovation(&h_next, &self.p, r);
+            let (ph, s) = self.backend.innovation(&h_at, &self.p, r);
+            let y = nu_next + h_at * delta;
             let (_, gain) =
                 self.backend
-                    .gain(&s, &ph, &nu_next)
+                    .gain(&s, &ph, &y)
                     .ok_or(FilterError::NotPositiveDefinite {
                         which: "innovation covariance S (iterated update)",
                     })?;
-            target = gain * (nu_next + h_next * delta);
-            if (target - delta).component_div(&sd).amax() <= it.tolerance {
-                return Ok((delta, h_next, iterations));
+            target = gain * y;
+            a_target = weights(&h_at, &s, &y)?;
+            let moved = (target - delta)
+                .iter()
+                .zip(sd.iter())
+                .map(|(d, s)| if *s > 0.0 { (d / s).abs() } else { 0.0 })
+                .fold(0.0, f64::max);
+            if moved <= it.tolerance {
+                return Ok((delta, h_at, iterations));
             }
         }
     }

@@ -15,7 +15,8 @@
 //!   as [`InputNoiseScaling`] says), plus any additive noise in the tangent space.
 //! - Randomness: every draw comes from a ChaCha8 stream keyed by the seed, the step and the
 //!   particle, so the filter is reproducible and its result is the same on 1 or N threads
-//!   (with the `parallel` feature the particles are propagated and weighted on rayon).
+//!   (with the `parallel` feature the particles are propagated on rayon; weighting runs on
+//!   the calling thread).
 
 use nalgebra::{SMatrix, SVector};
 use rand::{Rng, SeedableRng};
@@ -107,6 +108,12 @@ impl ParticleConfig {
     }
 }
 
+/// The square roots of a step's noise shared by every particle.
+struct NoiseRoots<const U: usize, const D: usize> {
+    input: Option<SMatrix<f64, U, U>>,
+    additive: Option<SMatrix<f64, D, D>>,
+}
+
 /// Which draw a random stream serves.
 #[derive(Clone, Copy)]
 enum Draw {
@@ -142,7 +149,7 @@ where
     ///
     /// Errors: [`FilterError::InvalidConfig`] for invalid settings or a non-finite `t0`,
     /// [`FilterError::NonFinite`] for a non-finite `x0` or `P0`,
-    /// [`FilterError::NotPositiveDefinite`] for a `P0` without a Cholesky factor.
+    /// [`FilterError::NotPositiveDefinite`] for a `P0` that is not positive semi-definite.
     pub fn new(
         propagator: P,
         space: Sp,
@@ -160,7 +167,7 @@ where
                 what: format!("initial time {t0} is not finite"),
             });
         }
-        let l = factor(&p0, "initial covariance")?;
+        let l = root(&p0, "initial covariance")?;
         let n = config.particles;
         let particles = (0..n)
             .map(|i| {
@@ -215,28 +222,13 @@ where
         (mean, (cov + cov.transpose()) * 0.5)
     }
 
-    /// One particle's step with its own draw of the process noise.
-    fn step_particle(
-        &self,
-        i: usize,
-        x: &SVector<f64, N>,
-        u: &SVector<f64, U>,
-        dt: f64,
-    ) -> Result<SVector<f64, N>> {
-        let mut rng = stream(self.config.seed, Draw::Process, self.draws, i);
-        let mut u = *u;
-        let w = self
-            .propagator
-            .input_noise_at(x, self.t)
-            .or(self.noise.input);
-        if let Some(w) = w {
-            let per_step = match self.noise.scaling {
-                InputNoiseScaling::Dt => w / dt,
-                _ => w,
-            };
-            u += factor(&per_step, "input noise W")? * standard_normal::<_, U>(&mut rng);
-        }
-        let mut next = self.propagator.propagate(x, &u, self.t, dt);
+    /// The square roots of the step's input noise (`W`, or `W/Δt` for a density) and of
+    /// its additive noise in the tangent space, when they do not depend on the particle.
+    fn noise_roots(&self, dt: f64) -> Result<NoiseRoots<U, D>> {
+        let input = match &self.noise.input {
+            Some(w) => Some(root(&self.per_step_input(w, dt), "input noise W")?),
+            None => None,
+        };
         let mut q = SMatrix::<f64, D, D>::zeros();
         if let Some(density) = &self.noise.additive_density {
             q += density * dt;
@@ -244,8 +236,42 @@ where
         if let Some(per_step) = &self.noise.per_step {
             q += per_step;
         }
-        if q.iter().any(|&v| v != 0.0) {
-            let l = factor(&q, "process noise Q")?;
+        let additive = if q.iter().any(|&v| v != 0.0) {
+            Some(root(&q, "process noise Q")?)
+        } else {
+            None
+        };
+        Ok(NoiseRoots { input, additive })
+    }
+
+    /// The variance of the input held over a step of `dt` ([`InputNoiseScaling`]).
+    fn per_step_input(&self, w: &SMatrix<f64, U, U>, dt: f64) -> SMatrix<f64, U, U> {
+        match self.noise.scaling {
+            InputNoiseScaling::Dt => w / dt,
+            _ => *w,
+        }
+    }
+
+    /// One particle's step with its own draw of the process noise.
+    fn step_particle(
+        &self,
+        i: usize,
+        x: &SVector<f64, N>,
+        u: &SVector<f64, U>,
+        dt: f64,
+        roots: &NoiseRoots<U, D>,
+    ) -> Result<SVector<f64, N>> {
+        let mut rng = stream(self.config.seed, Draw::Process, self.draws, i);
+        let mut u = *u;
+        let own = match self.propagator.input_noise_at(x, self.t) {
+            Some(w) => Some(root(&self.per_step_input(&w, dt), "input noise W(x, t)")?),
+            None => None,
+        };
+        if let Some(l) = own.as_ref().or(roots.input.as_ref()) {
+            u += l * standard_normal::<_, U>(&mut rng);
+        }
+        let mut next = self.propagator.propagate(x, &u, self.t, dt);
+        if let Some(l) = &roots.additive {
             next = self
                 .space
                 .plus(&next, &(l * standard_normal::<_, D>(&mut rng)));
@@ -263,15 +289,10 @@ where
                 let (_, cov) = self.moments();
                 // Silverman's rule for a Gaussian kernel in D dimensions.
                 let h = scale * (4.0 / (n as f64 * (D as f64 + 2.0))).powf(1.0 / (D as f64 + 4.0));
-                // A square root that exists for a singular covariance too (all the weight on
-                // a few particles): `V √max(Λ, 0)`, the kernel flat along what they share.
-                let scaled = cov * (h * h);
-                let eigen =
-                    nalgebra::DMatrix::from_column_slice(D, D, scaled.as_slice()).symmetric_eigen();
-                let root = eigen.eigenvalues.map(|v| v.max(0.0).sqrt());
-                let l = eigen.eigenvectors * nalgebra::DMatrix::from_diagonal(&root);
-                check_finite("particle covariance (regularisation)", l.as_slice())?;
-                Some(SMatrix::<f64, D, D>::from_column_slice(l.as_slice()))
+                Some(root(
+                    &(cov * (h * h)),
+                    "particle covariance (regularisation)",
+                )?)
             }
             None => None,
         };
@@ -323,7 +344,10 @@ where
         self.propagator
             .check_input(u, dt)
             .map_err(|what| FilterError::InputOutOfDomain { what })?;
-        let next = map_particles(&self.particles, |i, x| self.step_particle(i, x, u, dt))?;
+        let roots = self.noise_roots(dt)?;
+        let next = map_particles(&self.particles, |i, x| {
+            self.step_particle(i, x, u, dt, &roots)
+        })?;
         self.particles = next;
         self.t += dt;
         self.draws += 1;
@@ -411,7 +435,8 @@ where
         weights.iter_mut().for_each(|w| *w /= total);
         let before = std::mem::replace(&mut self.weights, weights);
         let n = self.particles.len() as f64;
-        if self.effective_sample_size() < self.config.resample_threshold * n {
+        let threshold = self.config.resample_threshold;
+        if self.effective_sample_size() < threshold * n || threshold >= 1.0 {
             if let Err(e) = self.resample() {
                 self.weights = before;
                 return Err(e);
@@ -449,20 +474,35 @@ where
     fn forget_before(&mut self, _t: f64) {}
 }
 
-/// The lower Cholesky factor of a covariance (zero for a zero matrix; a diagonal one
-/// needs no factorisation).
-fn factor<const K: usize>(
+/// A square root `L` (`L Lᵀ = cov`) of a positive semi-definite covariance: the diagonal's
+/// square roots for a diagonal one, else `V √max(Λ, 0)` from its eigendecomposition, which
+/// exists for a singular one too (a rank-one piecewise-constant-acceleration `Q`, a cloud
+/// whose weight is on a few particles).
+///
+/// Errors: [`FilterError::NonFinite`] before any decomposition; a negative variance on the
+/// diagonal or an eigenvalue below `−1e-9` of the largest is
+/// [`FilterError::NotPositiveDefinite`].
+fn root<const K: usize>(
     cov: &SMatrix<f64, K, K>,
     which: &'static str,
 ) -> Result<SMatrix<f64, K, K>> {
     check_finite(which, cov.as_slice())?;
     let diagonal = (0..K).all(|i| (0..K).all(|j| i == j || cov[(i, j)] == 0.0));
-    if diagonal && cov.diagonal().iter().all(|&v| v >= 0.0) {
+    if diagonal {
+        if cov.diagonal().iter().any(|&v| v < 0.0) {
+            return Err(FilterError::NotPositiveDefinite { which });
+        }
         return Ok(SMatrix::from_diagonal(&cov.diagonal().map(f64::sqrt)));
     }
-    cov.cholesky()
-        .map(|c| c.unpack())
-        .ok_or(FilterError::NotPositiveDefinite { which })
+    let symmetric = (cov + cov.transpose()) * 0.5;
+    let eigen = nalgebra::DMatrix::from_column_slice(K, K, symmetric.as_slice()).symmetric_eigen();
+    let largest = eigen.eigenvalues.amax();
+    if eigen.eigenvalues.iter().any(|&v| v < -1e-9 * largest) {
+        return Err(FilterError::NotPositiveDefinite { which });
+    }
+    let l = eigen.eigenvectors
+        * nalgebra::DMatrix::from_diagonal(&eigen.eigenvalues.map(|v| v.max(0.0).sqrt()));
+    Ok(SMatrix::from_column_slice(l.as_slice()))
 }
 
 /// The random stream of draw `what` at `step` for particle `i`: independent of the order
