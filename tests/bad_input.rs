@@ -8,6 +8,7 @@ use fusekit::{
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 
 use crate::common::linear::{CvPlane, PlanePosition};
+use crate::common::spin::Spin;
 
 // ---------------------------------------------------------------------------------------
 // Models
@@ -373,24 +374,6 @@ fn invalid_initial_conditions_are_rejected() {
         Kalman::ekf(Discrete(CvPlane), Euclidean, x0(), p0(), noise(), f64::NAN),
         Err(FilterError::InvalidConfig { .. })
     ));
-}
-
-/// A quaternion state: x = [q (4), ω (3)], constant rate.
-struct Spin;
-
-impl DiscreteProcessModel<7, 1> for Spin {
-    fn step<S: Scalar>(
-        &self,
-        x: &SVector<S, 7>,
-        _u: &SVector<S, 1>,
-        _t: f64,
-        dt: f64,
-    ) -> SVector<S, 7> {
-        let q = nalgebra::Vector4::new(x[0], x[1], x[2], x[3]);
-        let w = nalgebra::Vector3::new(x[4], x[5], x[6]) * S::from_f64(dt);
-        let q = fusekit::manifold::quat_mul(&q, &fusekit::manifold::quat_exp(&w));
-        SVector::<S, 7>::from_column_slice(&[q[0], q[1], q[2], q[3], x[4], x[5], x[6]])
-    }
 }
 
 /// Observes the rates.

@@ -6,6 +6,7 @@
 
 use std::f64::consts::{PI, TAU};
 
+use crate::common::spin::Spin;
 use crate::common::Scratch;
 
 use fusekit::manifold::{quat_exp, quat_mul, quat_to_dcm, rotate_transposed};
@@ -129,24 +130,6 @@ fn a_truth_file_with_negative_q0_scores_as_its_positive_twin() {
     }
 }
 
-/// A rigid body spinning at a constant rate: x = [q (body→NED), ω (body axes)].
-struct Spin;
-
-impl DiscreteProcessModel<7, 0> for Spin {
-    fn step<S: Scalar>(
-        &self,
-        x: &SVector<S, 7>,
-        _u: &SVector<S, 0>,
-        _t: f64,
-        dt: f64,
-    ) -> SVector<S, 7> {
-        let q = Vector4::new(x[0], x[1], x[2], x[3]);
-        let w = Vector3::new(x[4], x[5], x[6]) * S::from_f64(dt);
-        let q = quat_mul(&q, &quat_exp(&w));
-        SVector::<S, 7>::from_column_slice(&[q[0], q[1], q[2], q[3], x[4], x[5], x[6]])
-    }
-}
-
 /// A known navigation-frame vector read in body axes (an accelerometer reading gravity,
 /// a magnetometer the field): quadratic in the quaternion, so blind to its sign.
 struct BodyVector {
@@ -178,7 +161,7 @@ fn fly_spin(
 ) -> Vec<(SVector<f64, 7>, SMatrix<f64, 6, 6>)> {
     let sd = [0.1, 0.1, 0.1, 0.01, 0.01, 0.01];
     let p0 = SMatrix::<f64, 6, 6>::from_diagonal(&SVector::from_fn(|i, _| sd[i] * sd[i]));
-    let noise = ProcessNoise::additive(SMatrix::<f64, 6, 6>::identity() * 1e-6);
+    let noise = ProcessNoise::<0, 6>::additive(SMatrix::<f64, 6, 6>::identity() * 1e-6);
     let mut ukf = Ukf::new(Discrete(Spin), SpinSpace::default(), x0, p0, noise, 0.0).unwrap();
     let sensor = BodyVector { reference };
     (0..10)

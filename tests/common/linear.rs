@@ -2,7 +2,8 @@
 //! linear measurements), shared by the modules that compare engines with a textbook filter,
 //! feed them bad input or exercise the runner and the smoothers.
 //!
-//! The measurement noise is a parameter: each module picks its own (a full 2×2 `R` to
+//! The process models are serialisable, as a checkpointed filter's model must be. The
+//! measurement noise is a parameter: each module picks its own (a full 2×2 `R` to
 //! exercise the correlated case, a σ matched to the data it simulates), and that choice is
 //! part of what its test computes.
 
@@ -12,7 +13,7 @@ use nalgebra::{Matrix1, Matrix2, SVector, Vector1, Vector2, Vector4};
 /// A target in the plane, x = [pₓ, p_y, vₓ, v_y], driven by an acceleration input
 /// u = [aₓ, a_y] held over the step: the exact zero-order-hold discretisation,
 /// `x⁺ = F x + B u` with `F = [I ΔT·I; 0 I]`, `B = [ΔT²/2·I; ΔT·I]`.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 pub struct CvPlane;
 
 impl DiscreteProcessModel<4, 2> for CvPlane {
@@ -49,7 +50,7 @@ impl MeasurementModel<4, 2> for PlanePosition {
 
 /// A body on a line, x = [p, v], driven by an acceleration input u = [a]: the continuous
 /// `ẋ = [v, a]`, discretised by the filter's integrator.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 pub struct CvLine;
 
 impl ProcessModel<2, 1> for CvLine {

@@ -1,7 +1,8 @@
 //! Fixtures shared by the integration tests' modules: the linear models several of them
 //! filter ([`linear`]), the RD-08 flights and sensor logs, simulated once per test binary
-//! whichever module asks first ([`rd08`]), and small helpers (element-wise closeness,
-//! the fuzzers' fixed-seed configuration, a scratch folder that removes itself).
+//! whichever module asks first ([`rd08`]), a spinning body with a quaternion state
+//! ([`spin`]), and small helpers (element-wise closeness, the fuzzers' fixed-seed
+//! configuration, a scratch folder that removes itself).
 //!
 //! Only what is really the same in two or more modules lives here; a fixture that differs
 //! between modules on purpose (another noise, another size) is parameterised or stays in
@@ -9,6 +10,7 @@
 
 pub mod linear;
 pub mod rd08;
+pub mod spin;
 
 use std::path::{Path, PathBuf};
 
