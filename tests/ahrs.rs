@@ -327,3 +327,44 @@ fn a_singular_ambient_p0_is_refused_and_the_builders_ekf_smooths() {
         );
     }
 }
+
+/// The smoothers on the quaternion manifold keep the fixed-interval smoother's invariants:
+/// the last smoothed estimate is the last filtered one (nothing comes after it; equal to
+/// the renormalisation's ulp), and smoothing never loses information,
+/// `P_f − P_s = G (P_p − P_s⁺) Gᵀ ⪰ 0`, at every recorded step — exactly in one chart, and
+/// here, in the tangent coordinates the filter reports at two different points, to the first
+/// order of the correction between them.
+#[test]
+fn manifold_smoothers_end_at_the_filter_and_never_lose_information() {
+    let mut case = case(4.0, 11);
+    let builder = case.builder().smoothing(true);
+    let config = RunConfig::default();
+    for kind in EngineKind::ALL {
+        let mut filter = builder.build(kind).unwrap();
+        let record = case.fly(&mut filter, &config).unwrap();
+        let smoothed = run::smooth(&filter, &record.estimates, config.time_tolerance).unwrap();
+        assert_eq!(smoothed.len(), record.estimates.len(), "{kind}");
+        let (last_s, last_f) = (smoothed.last().unwrap(), record.estimates.last().unwrap());
+        // The same estimate; the smoother projects its states onto the unit sphere as the
+        // filter does, and renormalising a unit quaternion may move it by an ulp: 4 ε.
+        let x_off = (last_s.x - last_f.x).amax();
+        assert!(x_off <= 4.0 * f64::EPSILON, "{kind}: x off by {x_off:e}");
+        let p_off = (last_s.p - last_f.p).amax() / last_f.p.amax();
+        assert!(p_off <= 1e-12, "{kind}: P off by {p_off:e} relative");
+        for (s, f) in smoothed.iter().zip(&record.estimates) {
+            assert_eq!(s.t, f.t);
+            let gain = (f.p - s.p).symmetric_eigen().eigenvalues.min();
+            let scale = f.p.symmetric_eigen().eigenvalues.max();
+            // The two covariances are written in the tangent spaces at x_f and x_s, whose
+            // coordinates differ by a rotation of the smoothing correction δ = x_s ⊟ x_f:
+            // J P Jᵀ with J = I + O(|δ|) moves P by 2|δ| of its size. Beyond that, round-off.
+            let delta = AhrsSpace::default().minus(&s.x, &f.x).norm();
+            let allowed = (1e-9 + 2.0 * delta) * scale;
+            assert!(
+                gain >= -allowed,
+                "{kind} at t = {}: {gain:e} below −{allowed:e}",
+                s.t
+            );
+        }
+    }
+}

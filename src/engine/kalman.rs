@@ -246,16 +246,9 @@ where
     /// [`Filter::predict`]'s work, run inside one SIMD dispatch.
     #[inline(always)]
     fn predict_step(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
-        if !(dt.is_finite() && dt >= 0.0) {
-            return Err(FilterError::InvalidStep { dt });
-        }
-        check_finite("input u", u.as_slice())?;
-        if dt == 0.0 {
+        if !super::step_moves::<_, N, U>(&self.propagator, u, dt)? {
             return Ok(());
         }
-        self.propagator
-            .check_input(u, dt)
-            .map_err(|what| FilterError::InputOutOfDomain { what })?;
         // Inside `predict`'s dispatch already: no second one for the RK4 step.
         let mut x = self.propagator.propagate(&self.x, u, self.t, dt);
         let (mut phi, mut g) = (SMatrix::<f64, K, K>::zeros(), SMatrix::<f64, K, U>::zeros());

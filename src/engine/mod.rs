@@ -126,6 +126,30 @@ impl Gate {
     }
 }
 
+/// The checks every engine makes before a predict: an error for a negative or non-finite
+/// `dt` ([`FilterError::InvalidStep`]), a non-finite input, or one outside the model's
+/// domain ([`FilterError::InputOutOfDomain`]); `false` for `dt = 0` (nothing to do).
+pub(crate) fn step_moves<P, const N: usize, const U: usize>(
+    propagator: &P,
+    u: &SVector<f64, U>,
+    dt: f64,
+) -> Result<bool>
+where
+    P: crate::model::Propagator<N, U>,
+{
+    if !(dt.is_finite() && dt >= 0.0) {
+        return Err(FilterError::InvalidStep { dt });
+    }
+    crate::error::check_finite("input u", u.as_slice())?;
+    if dt == 0.0 {
+        return Ok(false);
+    }
+    propagator
+        .check_input(u, dt)
+        .map_err(|what| FilterError::InputOutOfDomain { what })?;
+    Ok(true)
+}
+
 /// The record of one measurement update.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Innovation<const M: usize> {

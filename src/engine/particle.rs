@@ -334,16 +334,9 @@ where
     }
 
     fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
-        if !(dt.is_finite() && dt >= 0.0) {
-            return Err(FilterError::InvalidStep { dt });
-        }
-        check_finite("input u", u.as_slice())?;
-        if dt == 0.0 {
+        if !super::step_moves::<_, N, U>(&self.propagator, u, dt)? {
             return Ok(());
         }
-        self.propagator
-            .check_input(u, dt)
-            .map_err(|what| FilterError::InputOutOfDomain { what })?;
         let roots = self.noise_roots(dt)?;
         let next = map_particles(&self.particles, |i, x| {
             self.step_particle(i, x, u, dt, &roots)

@@ -521,16 +521,9 @@ where
     }
 
     fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
-        if !(dt.is_finite() && dt >= 0.0) {
-            return Err(FilterError::InvalidStep { dt });
-        }
-        check_finite("input u", u.as_slice())?;
-        if dt == 0.0 {
+        if !super::step_moves::<_, N, U>(&self.propagator, u, dt)? {
             return Ok(());
         }
-        self.propagator
-            .check_input(u, dt)
-            .map_err(|what| FilterError::InputOutOfDomain { what })?;
         let (x0, p0) = (self.x, self.p);
         let (_, repaired) = self.draw(&x0, &p0)?;
         let (propagator, t) = (&self.propagator, self.t);
