@@ -17,8 +17,10 @@ use std::time::Instant;
 use clap::Parser;
 use fusekit::engine::ParticleConfig;
 use fusekit::run::Recording;
+use fusekit::Filter;
+use fusekit_models::ins::{Gps, NE, NU, NX};
 use fusekit_models::rd08::metrics::run_metrics;
-use fusekit_models::rd08::{run_flight, FilterRun, Scenario};
+use fusekit_models::rd08::{run_flight, FilterRun, Rd08Case, Scenario};
 
 type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
 use fusekit_models::rocket::Rocket;
@@ -53,6 +55,13 @@ fn run(args: Args) -> Result<()> {
         .with_seed(args.seed)
         .with_duration_s(args.duration);
     scenario.validate()?;
+    if !(args.regularization >= 0.0 && args.regularization.is_finite()) {
+        return Err(format!(
+            "--regularization {}: must be finite and ≥ 0 (0: none)",
+            args.regularization
+        )
+        .into());
+    }
     let case = scenario.sense(scenario.fly(&Rocket::rd08()?)?)?;
     let gps = scenario.gps_model();
     let (imu, fixes) = (&case.log.imu, &case.log.gps);
@@ -87,15 +96,7 @@ fn run(args: Args) -> Result<()> {
             .clone()
             .with_engine(fusekit::EngineKind::Ukf)
             .build_filter_at(x0, t0)?;
-        let run = run_flight(
-            &mut f,
-            imu,
-            fixes,
-            &gps,
-            t_end,
-            Recording::Every(1),
-            &mut (),
-        )?;
+        let run = fly(&mut f, &case, &gps)?;
         Ok((run, 0))
     })?;
     for &n in &args.particles {
@@ -109,17 +110,24 @@ fn run(args: Args) -> Result<()> {
                 .builder(x0, t0)
                 .particle_config(config)
                 .particle()?;
-            let run = run_flight(
-                &mut f,
-                imu,
-                fixes,
-                &gps,
-                t_end,
-                Recording::Every(1),
-                &mut (),
-            )?;
+            let run = fly(&mut f, &case, &gps)?;
             Ok((run, f.resamples()))
         })?;
     }
     Ok(())
+}
+
+/// `f` through the whole case with GPS, every estimate recorded.
+fn fly<F: Filter<NX, NE, NU>>(f: &mut F, case: &Rd08Case, gps: &Gps) -> Result<FilterRun> {
+    let (imu, fixes) = (&case.log.imu, &case.log.gps);
+    let t_end = imu.last().map_or(f64::NAN, |s| s.t);
+    Ok(run_flight(
+        f,
+        imu,
+        fixes,
+        gps,
+        t_end,
+        Recording::Every(1),
+        &mut (),
+    )?)
 }

@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use super::smoother::{SmoothedEstimate, Smoother};
 use super::{Filter, Gate, Innovation, InputNoiseScaling, ProcessNoise};
 use crate::error::{check_finite, FilterError, Result};
-use crate::manifold::{karcher_mean, StateSpace};
+use crate::manifold::{weighted_mean, StateSpace};
 use crate::model::{MeasurementModel, Propagator};
 use crate::sim::standard_normal;
 use crate::stats::chi2_quantile;
@@ -210,10 +210,14 @@ where
         self.resamples
     }
 
-    /// The weighted mean on the manifold and the deviations' covariance about it.
+    /// The weighted mean on the manifold, from the heaviest particle.
+    fn mean(&self) -> SVector<f64, N> {
+        weighted_mean(&self.space, &self.particles, &self.weights)
+    }
+
+    /// The weighted mean and the deviations' covariance about it.
     fn moments(&self) -> (SVector<f64, N>, SMatrix<f64, D, D>) {
-        let start = self.particles[argmax(&self.weights)];
-        let mean = karcher_mean(&self.space, &self.particles, &self.weights, start);
+        let mean = self.mean();
         let mut cov = SMatrix::<f64, D, D>::zeros();
         for (x, &w) in self.particles.iter().zip(&self.weights) {
             let d = self.space.minus(x, &mean);
@@ -439,7 +443,7 @@ where
     }
 
     fn estimate(&self) -> SVector<f64, N> {
-        self.moments().0
+        self.mean()
     }
 
     fn covariance(&self) -> SMatrix<f64, D, D> {
@@ -507,13 +511,6 @@ fn stream(seed: u64, what: Draw, step: u64, i: usize) -> ChaCha8Rng {
     key[16..24].copy_from_slice(&(i as u64).to_le_bytes());
     key[24] = what as u8;
     ChaCha8Rng::from_seed(key)
-}
-
-fn argmax(v: &[f64]) -> usize {
-    v.iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1))
-        .map_or(0, |(i, _)| i)
 }
 
 /// `f` on every particle, in parallel with the `parallel` feature; an error if `f` fails
