@@ -15,6 +15,7 @@ mod examples;
 mod fixed_lag;
 mod ins_model;
 mod iterated;
+mod iterated_smoother;
 mod linear_kf;
 mod montecarlo;
 mod pad;

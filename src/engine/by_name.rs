@@ -9,7 +9,9 @@ use serde::{Deserialize, Serialize};
 use super::particle::{ParticleConfig, ParticleFilter};
 use super::smoother::{SmoothedEstimate, Smoother};
 use super::ukf::{CholeskyRepair, SigmaPoints, Ukf, UkfConfig};
-use super::{Ekf, Eskf, Filter, Gate, Innovation, IteratedUpdate, KalmanConfig, ProcessNoise};
+use super::{
+    Ekf, Eskf, Filter, Gate, Innovation, IteratedUpdate, KalmanConfig, NominalPass, ProcessNoise,
+};
 use crate::backend::{Backend, NalgebraFixed};
 use crate::error::{FilterError, Result};
 use crate::manifold::{chart_jacobian, Euclidean, StateSpace};
@@ -447,6 +449,23 @@ where
         let mut f = Eskf::eskf(prop, space, x0, p0, noise, self.t0)?.with_config(config)?;
         f.record_history(self.record_history);
         Ok(f)
+    }
+
+    /// The Kalman filter about a nominal trajectory that
+    /// [`crate::run::iterated_smooth`] runs once per Gauss–Newton step, from the builder's
+    /// prior, noise and policy (gate, covariance update).
+    pub fn nominal_pass(&self) -> Result<NominalPass<P, Sp, N, D, U>> {
+        let (x0, p0, noise) = self.parts()?;
+        let p0 = self.tangent_p0(&x0, p0)?;
+        NominalPass::new(
+            self.propagator.clone(),
+            self.space.clone(),
+            x0,
+            p0,
+            noise,
+            self.t0,
+            self.kalman.with_iterated(None),
+        )
     }
 
     /// The unscented Kalman filter.

@@ -21,13 +21,15 @@ mod by_name;
 mod fixed_lag;
 mod kalman;
 mod linearize;
+mod nominal;
 mod particle;
-mod smoother;
+pub(crate) mod smoother;
 mod ukf;
 
 pub use by_name::{Engine, EngineKind, FilterBuilder, InitialCovariance};
 pub use fixed_lag::FixedLag;
 pub use kalman::{Ekf, Eskf, Kalman};
+pub use nominal::{Nominal, NominalCost, NominalPass};
 pub use particle::{ParticleConfig, ParticleFilter};
 pub use smoother::{PredictRecord, SmoothedEstimate, Smoother};
 pub use ukf::{CholeskyRepair, SigmaPoints, SigmaWeights, Ukf, UkfConfig};

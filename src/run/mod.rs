@@ -67,16 +67,18 @@
 //! assert!((record.estimates[100].x[0] - 0.5).abs() < 0.05);
 //! ```
 
+mod iterated;
 mod observer;
 mod stream;
 
+pub use iterated::{iterated_smooth, IteratedSmoothed, IteratedSmoothing, Stop};
 pub use observer::{RunObserver, Timing};
 pub use stream::{InputStream, MeasurementSource, Stream};
 
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use crate::engine::{Filter, Smoother};
+use crate::engine::{Filter, SmoothedEstimate, Smoother};
 use crate::error::FilterError;
 
 /// One recorded estimate: the state and its covariance in the model's tangent space.
@@ -656,7 +658,20 @@ pub fn smooth<F, const N: usize, const D: usize>(
 where
     F: Smoother<N, D>,
 {
-    let smoothed = filter.smooth()?;
+    on_grid(&filter.smooth()?, grid, time_tolerance)
+}
+
+/// The smoothed estimates (a [`Smoother::smooth`]'s or [`iterated_smooth`]'s) at the times
+/// of `grid` (a run's recorded estimates): the split points of predicts to measurement
+/// stamps between grid times are left out.
+///
+/// Errors: [`FilterError::InvalidConfig`] when a grid time has no smoothed estimate (the
+/// history was started after the run).
+pub fn on_grid<const N: usize, const D: usize>(
+    smoothed: &[SmoothedEstimate<N, D>],
+    grid: &[Estimate<N, D>],
+    time_tolerance: f64,
+) -> Result<Vec<Estimate<N, D>>, FilterError> {
     let mut out = Vec::with_capacity(grid.len());
     let mut k = 0;
     for e in grid {
