@@ -101,14 +101,23 @@ fn every_config_combination_round_trips() {
 }
 
 /// A scenario written by `toml::to_string` is read back by `Scenario::from_toml_str` (the
-/// path every command's `--config` takes), with each Q variant and sigma-point rule.
+/// path every command's `--config` takes), with each Q variant and sigma-point rule, with
+/// and without the iterated smoother.
 #[test]
 fn scenarios_round_trip_through_their_reader() {
-    for q_variant in [QVariant::Consistent, QVariant::Literal] {
+    let iterated = [
+        None,
+        Some(fusekit::run::IteratedSmoothing::default().with_tolerance(0.25)),
+    ];
+    for (q_variant, iterated) in [QVariant::Consistent, QVariant::Literal]
+        .into_iter()
+        .zip(iterated)
+    {
         for sigma in sigma_points() {
             let scenario = Scenario::default()
                 .with_q_variant(q_variant)
-                .with_sigma_points(sigma);
+                .with_sigma_points(sigma)
+                .with_iterated_smoother(iterated);
             let text = toml::to_string(&scenario).unwrap();
             assert_eq!(Scenario::from_toml_str(&text).unwrap(), scenario, "{text}");
         }

@@ -366,6 +366,53 @@ fn the_ahrs_cost_decreases_to_convergence_on_the_quaternion() {
     );
 }
 
+/// RD-08 from the paper's cold start (the default case): the iterated smoother converges
+/// from dead reckoning, its cost falling at every iterate, and it is consistent where the
+/// filter and the RTS smoother are not. A consistent estimator's NEES lies inside the
+/// per-step 95 % χ²(15) band at 95 % of the steps in expectation; one run's errors are
+/// correlated over the flight, so its fraction is not binomial — 90 % separates the
+/// iterated smoother (measured 100 %) from the RTS (0 %) and the filter (15 %) with room.
+#[test]
+fn rd08_the_iterated_smoother_converges_and_is_consistent() {
+    use fusekit::EngineKind;
+    use fusekit_models::rd08::{Scenario, ITERATED_LABEL};
+    let scenario = Scenario::default()
+        .with_smoother(true)
+        .with_iterated_smoother(Some(IteratedSmoothing::default()));
+    let case = crate::common::rd08::default_case();
+    let runs = scenario
+        .compare(case, &[EngineKind::Eskf], &mut ())
+        .unwrap();
+    let labels: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
+    assert_eq!(
+        labels,
+        ["ESKF + GPS", "ESKF + GPS + RTS", ITERATED_LABEL, "INS only"]
+    );
+    let (filter, rts, iterated) = (&runs[0], &runs[1], &runs[2]);
+    let report = iterated
+        .run
+        .iterated
+        .expect("the iterated smoother's report");
+    assert_eq!(report.stop, Stop::Converged, "{report:?}");
+    assert!(
+        report.cost.1 < report.cost.0 && report.iterations >= 2,
+        "{report:?}"
+    );
+    assert_eq!(iterated.run.estimates.len(), filter.run.estimates.len());
+    let inside = |r: &fusekit_models::rd08::NamedRun| r.metrics.nees_in_bounds;
+    assert!(
+        inside(iterated) >= 0.9,
+        "IEKS NEES in band {}",
+        inside(iterated)
+    );
+    assert!(
+        inside(rts) < 0.5 && inside(filter) < 0.5,
+        "RTS {}, filter {}",
+        inside(rts),
+        inside(filter)
+    );
+}
+
 /// No iteration, a tolerance that is not positive and finite: refused before any pass.
 #[test]
 fn invalid_settings_are_refused() {

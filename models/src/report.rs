@@ -24,14 +24,23 @@ pub enum ReportError {
     Plot(#[from] PlotError),
 }
 
-/// [`format_table`] of a comparison's runs.
+/// [`format_table`] of a comparison's runs, and how each iterated smoother converged.
 pub fn comparison_table(runs: &[NamedRun]) -> String {
-    format_table(
+    let mut table = format_table(
         &runs
             .iter()
             .map(|r| (r.label.clone(), r.metrics.clone()))
             .collect::<Vec<_>>(),
-    )
+    );
+    for r in runs {
+        if let Some(it) = &r.run.iterated {
+            table.push_str(&format!(
+                "\n{}: {} Gauss–Newton steps ({} passes), MAP cost {:.4e} → {:.4e}: {}",
+                r.label, it.iterations, it.passes, it.cost.0, it.cost.1, it.stop
+            ));
+        }
+    }
+    table
 }
 
 /// The files of the run `stem`: `estimates_{stem}.csv` and `innovations_{stem}.csv`.

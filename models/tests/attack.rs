@@ -1097,6 +1097,10 @@ cases! {
     config_non_finite_fixed_bias: config_refused(Cmd::Sense,
         "[sensors.bias]\nkind = \"fixed\"\ngyro = [nan, 0.0, 0.0]\naccel = [0.0, 0.0, 0.0]\n", &["bias"]);
     config_pad_wait_too_long: config_refused(Cmd::Run, "[pad]\nduration_s = 7200\n", &["pad.duration_s = 7200"]);
+    config_iterated_smoother_no_iteration: config_refused(Cmd::Run,
+        "[iterated_smoother]\nmax_iterations = 0\n", &["iterated_smoother", "max_iterations ≥ 1"]);
+    config_iterated_smoother_typo: config_refused(Cmd::Run, "[iterated_smoother]\ntolerence = 0.1\n",
+        &["line 2", "`tolerence`", "did you mean `tolerance`?"]);
     config_missing_file: missing_config();
     config_is_a_folder: config_folder();
     config_pad_wait_on_a_log_without_one: pad_wait_on_a_log_without_one();
@@ -2171,15 +2175,22 @@ fn compare_takes_the_example_options() {
             "truth",
             "--sigma-points",
             "cubature",
+            "--iterated",
         ],
     );
     let out = case.run(&args);
     assert_ok(&out);
+    let printed = &out.stdout;
+    assert!(
+        printed.contains("GPS + IEKS: ") && printed.contains("Gauss–Newton steps"),
+        "{printed}"
+    );
     let written: toml::Table = String::from_utf8(case.read("out/scenario.toml"))
         .unwrap()
         .parse()
         .unwrap();
     assert_eq!(written["engine"].as_str(), Some("ukf"));
+    assert!(written.contains_key("iterated_smoother"), "{written}");
     assert_eq!(written["q_variant"].as_str(), Some("literal"));
     assert_eq!(written["initial_error"].as_str(), Some("truth"));
     assert_eq!(
@@ -2188,6 +2199,7 @@ fn compare_takes_the_example_options() {
         "{written}"
     );
     assert!(listing(&case.out()).contains(&"estimates_ukf_gps.csv".to_string()));
+    assert!(listing(&case.out()).contains(&"estimates_gps_ieks.csv".to_string()));
 
     let case = Case::new("compare_refuses_an_option_out_of_domain");
     let out = case.run(&with(&COMPARE, &["--pad-attitude-sigma=-1"]));

@@ -81,6 +81,16 @@ pub enum Stop {
     NoDescent,
 }
 
+impl std::fmt::Display for Stop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Stop::Converged => "converged",
+            Stop::MaxIterations => "stopped at the iteration limit",
+            Stop::NoDescent => "stopped: no step lowered the cost",
+        })
+    }
+}
+
 /// The iterated smoother's result.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IteratedSmoothed<const N: usize, const D: usize> {

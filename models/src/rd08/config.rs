@@ -16,6 +16,7 @@
 //!   known-position pseudo-measurements ([`crate::rd08::pad`]).
 
 use fusekit::engine::{CholeskyRepair, SigmaPoints};
+use fusekit::run::IteratedSmoothing;
 use fusekit::{
     Continuous, EngineKind, FilterBuilder, FilterError, InputNoiseScaling, KalmanConfig,
     ProcessNoise, StateSpace,
@@ -145,6 +146,10 @@ pub struct Scenario {
     /// estimates (1.9 kB each): ≈ 12 kB a step, so an hour at 100 Hz holds ≈ 4.4 GB
     /// (`fusekit run --smooth` refuses a run above its `--smooth-memory-gib`).
     pub smoother: bool,
+    /// Also smooth the flight by Gauss–Newton ([`fusekit::run::iterated_smooth`]) with
+    /// these settings: the batch MAP trajectory, from the estimate at the flight's start
+    /// (`[iterated_smoother]` in a file; `None`: not run).
+    pub iterated_smoother: Option<IteratedSmoothing>,
     /// The pre-launch wait on the pad (off by default: the paper's cold start).
     pub pad: PadAlignment,
 }
@@ -172,6 +177,8 @@ fusekit::with_setters!(Scenario {
     with_cholesky_repair => cholesky_repair: CholeskyRepair,
     /// Sets [`Scenario::smoother`].
     with_smoother => smoother: bool,
+    /// Sets [`Scenario::iterated_smoother`].
+    with_iterated_smoother => iterated_smoother: Option<IteratedSmoothing>,
     /// Sets [`Scenario::pad`].
     with_pad => pad: PadAlignment,
 });
@@ -190,6 +197,7 @@ impl Default for Scenario {
             sigma_points: SigmaPoints::default(),
             cholesky_repair: CholeskyRepair::default(),
             smoother: false,
+            iterated_smoother: None,
             pad: PadAlignment::default(),
         }
     }
@@ -246,6 +254,11 @@ impl Scenario {
             if !(v.is_finite() && v >= 0.0) {
                 return invalid(format!("initial_sigma.{key} = {v} must be finite and ≥ 0"));
             }
+        }
+        if let Some(settings) = &self.iterated_smoother {
+            settings
+                .validate()
+                .map_err(|e| ScenarioError::Invalid(format!("iterated_smoother: {e}")))?;
         }
         self.sensors
             .validate()

@@ -6,7 +6,8 @@
 use std::time::Instant;
 
 use fusekit::run::{
-    run, smooth, MeasurementSource, Recording, RunConfig, RunError, RunObserver, Stream, Timing,
+    iterated_smooth, on_grid, run, smooth, IteratedSmoothing, MeasurementSource, Recording,
+    RunConfig, RunError, RunObserver, Stream, Timing,
 };
 use fusekit::{EngineKind, Filter, Smoother};
 use nalgebra::SVector;
@@ -17,7 +18,7 @@ use crate::rd08::config::{InsEngine, Scenario};
 use crate::rd08::imu::{imu_inputs, last_imu_time};
 use crate::rd08::metrics::{run_metrics, RunMetrics};
 use crate::rd08::pad::{align, check_at_rest, PadReport, Survey};
-use crate::rd08::record::{FilterRun, UNAIDED_LABEL};
+use crate::rd08::record::{Estimate, FilterRun, IteratedReport, UNAIDED_LABEL};
 use crate::rocket::TruthSample;
 use crate::sensors::{GpsFix, ImuSample, SensorError};
 
@@ -188,14 +189,7 @@ pub fn fly_filter(
     } else {
         PadReport::default()
     };
-    let from = filter.time();
-    // Before the flight phase: the pad's fixes, when there is a pad (its position comes
-    // from the survey); without one, any such fix is out of the run's span and refused.
-    let first = if scenario.pad.duration_s > 0.0 {
-        fixes.partition_point(|f| f.t < from - TIME_TOLERANCE)
-    } else {
-        0
-    };
+    let first = first_flight_fix(scenario, fixes, filter.time());
     let model = scenario.gps_model();
     let mut run = run_flight(
         &mut filter,
@@ -213,6 +207,75 @@ pub fn fly_filter(
         smooth_flight(&filter, &mut run)?;
     }
     Ok((filter, run))
+}
+
+/// The index of the first fix of the flight phase, which starts at `from`: with a pad,
+/// the fixes of the wait are left out (its position comes from the survey); without one,
+/// any fix before `from` is out of the run's span and refused by the runner.
+fn first_flight_fix(scenario: &Scenario, fixes: &[GpsFix], from: f64) -> usize {
+    if scenario.pad.duration_s > 0.0 {
+        fixes.partition_point(|f| f.t < from - TIME_TOLERANCE)
+    } else {
+        0
+    }
+}
+
+/// The label of the iterated smoother's run in a comparison.
+pub const ITERATED_LABEL: &str = "GPS + IEKS";
+
+/// Smooths the flight phase of `data` by Gauss–Newton ([`iterated_smooth`]) with
+/// `scenario`'s model, noise and gate, from `prior`: the estimate at the flight phase's
+/// start (the initial estimate from a cold start; a filter's after its pad alignment),
+/// and returns it as a run on the estimates of `grid` (a filter's run of the same data).
+/// Its wall time is the whole iteration's; [`FilterRun::iterated`] says how it went.
+pub fn iterated_flight(
+    scenario: &Scenario,
+    settings: &IteratedSmoothing,
+    prior: &Estimate,
+    data: &FlightData,
+    grid: &[Estimate],
+) -> Result<FilterRun, CaseError> {
+    let fixes = data.gps.unwrap_or(&[]);
+    check_fix_times(fixes)?;
+    let first = first_flight_fix(scenario, fixes, prior.t);
+    let fixes = &fixes[first..];
+    let started = Instant::now();
+    let mut pass = scenario
+        .builder(prior.x, prior.t)
+        .initial(prior.x, prior.p)
+        .nominal_pass()?;
+    let inputs = imu_inputs(data.imu).map_err(RunError::<NX, NE>::from)?;
+    let mut gps = Stream::new(
+        GPS_STREAM,
+        scenario.gps_model(),
+        fixes.iter().map(|f| f.t).collect(),
+        fixes.iter().map(gps_vector).collect(),
+    )
+    .map_err(RunError::<NX, NE>::from)?;
+    let config = RunConfig::default()
+        .with_until(Some(
+            last_imu_time(data.imu, data.end, TIME_TOLERANCE).unwrap_or(prior.t),
+        ))
+        .with_time_tolerance(TIME_TOLERANCE);
+    let out = iterated_smooth(&mut pass, &inputs, &mut [&mut gps], &config, settings)
+        .map_err(|e| index_in_log(CaseError::from(e), first))?;
+    let estimates = on_grid(&out.estimates, grid, TIME_TOLERANCE)?;
+    Ok(FilterRun {
+        estimates,
+        wall_time_s: started.elapsed().as_secs_f64(),
+        steps: grid.len().saturating_sub(1),
+        gps_unused: first,
+        iterated: Some(IteratedReport {
+            iterations: out.costs.len() - 1,
+            passes: out.passes,
+            cost: (
+                out.costs[0],
+                *out.costs.last().expect("the first pass's cost"),
+            ),
+            stop: out.stop,
+        }),
+        ..FilterRun::default()
+    })
 }
 
 /// Refuses a GPS log whose times are not finite and strictly increasing, naming the first
@@ -287,13 +350,16 @@ impl Scenario {
         self.run_observed(case, with_gps, &mut ())
     }
 
-    /// [`Scenario::run`], reporting progress to `observer`.
-    pub fn run_observed(
+    /// What a run of `case` flies through: its logs (GPS or not) and phases — from the
+    /// first truth time, or a pad wait's start, to the last.
+    ///
+    /// Errors: no truth; with a pad alignment, a case not at rest at ignition or whose IMU
+    /// log does not cover the wait.
+    pub fn flight_data<'a>(
         &self,
-        case: &Rd08Case,
+        case: &'a Rd08Case,
         with_gps: bool,
-        observer: &mut dyn FlightObserver,
-    ) -> Result<(FilterRun, RunMetrics), CaseError> {
+    ) -> Result<FlightData<'a>, CaseError> {
         let (Some(first), Some(last), Some(x0)) = (
             case.flight.samples.first(),
             case.flight.samples.last(),
@@ -330,6 +396,21 @@ impl Scenario {
             end: last.t,
             survey: Survey::draw(x0, &self.pad, self.seed),
         };
+        Ok(data)
+    }
+
+    /// [`Scenario::run`], reporting progress to `observer`.
+    pub fn run_observed(
+        &self,
+        case: &Rd08Case,
+        with_gps: bool,
+        observer: &mut dyn FlightObserver,
+    ) -> Result<(FilterRun, RunMetrics), CaseError> {
+        let data = self.flight_data(case, with_gps)?;
+        let x0 = case
+            .truth
+            .first()
+            .ok_or(CaseError::Sensors(SensorError::EmptyTruth))?;
         let (_, run) = fly_filter(self, self.initial_estimate(x0), &data, observer)?;
         let off_grid = run
             .estimates
@@ -348,48 +429,80 @@ impl Scenario {
 
     /// The comparison the RD-08 example and the `fusekit compare` command print: each of
     /// `engines` with GPS (labelled e.g. "EKF + GPS"), followed by its smoothed pass
-    /// ("EKF + GPS + RTS", "UKF + GPS + URTS") when [`Scenario::smoother`] is on, then the
-    /// first engine unaided ("INS only"), all from the same initial estimate on the same
-    /// data.
+    /// ("EKF + GPS + RTS", "UKF + GPS + URTS") when [`Scenario::smoother`] is on — and,
+    /// after the first engine's, the iterated smoother's ("GPS + IEKS", from that engine's
+    /// estimate at the flight's start) when [`Scenario::iterated_smoother`] is set — then
+    /// the first engine unaided ("INS only"), all from the same initial estimate on the
+    /// same data.
     pub fn compare(
         &self,
         case: &Rd08Case,
         engines: &[EngineKind],
         observer: &mut dyn FlightObserver,
     ) -> Result<Vec<NamedRun>, CaseError> {
-        let mut plan: Vec<(String, EngineKind, bool)> =
-            engines.iter().map(|&e| (aided_label(e), e, true)).collect();
-        if let Some(&first) = engines.first() {
-            plan.push((UNAIDED_LABEL.to_string(), first, false));
-        }
         let span = |s: Option<&TruthSample>| s.map_or(f64::NAN, |s| s.t);
         let (t0, t1) = (
             span(case.flight.samples.first()),
             span(case.flight.samples.last()),
         );
-        let mut out = Vec::with_capacity(2 * plan.len());
-        for (label, engine, with_gps) in plan {
+        let mut out = Vec::with_capacity(2 * engines.len() + 2);
+        let named = |label: String, run: FilterRun| {
+            let metrics = run_metrics(&run, &case.truth, case.bias_sizes());
+            NamedRun {
+                label,
+                run,
+                metrics,
+            }
+        };
+        for (i, &engine) in engines.iter().enumerate() {
+            let label = aided_label(engine);
             observer.started(&label, t0, t1);
             let scenario = Scenario {
                 engine,
-                smoother: self.smoother && with_gps,
                 ..self.clone()
             };
-            let (run, metrics) = scenario.run_observed(case, with_gps, observer)?;
-            let smoothed = run.smoothed_run().map(|s| {
-                let metrics = run_metrics(&s, &case.truth, case.bias_sizes());
-                NamedRun {
-                    label: smoothed_label(engine),
-                    run: s,
-                    metrics,
+            let (run, metrics) = scenario.run_observed(case, true, observer)?;
+            let smoothed = run.smoothed_run();
+            let iterated = match (i, &self.iterated_smoother) {
+                (0, Some(settings)) => {
+                    // From the first engine's estimate at the flight phase's start.
+                    observer.started(ITERATED_LABEL, t0, t1);
+                    let data = self.flight_data(case, true)?;
+                    let prior = run.estimates.first().ok_or(CaseError::Misaligned {
+                        estimates: 0,
+                        truth: case.truth.len(),
+                    })?;
+                    Some(iterated_flight(
+                        self,
+                        settings,
+                        prior,
+                        &data,
+                        &run.estimates,
+                    )?)
                 }
-            });
+                _ => None,
+            };
             out.push(NamedRun {
                 label,
                 run,
                 metrics,
             });
-            out.extend(smoothed);
+            out.extend(smoothed.map(|s| named(smoothed_label(engine), s)));
+            out.extend(iterated.map(|r| named(ITERATED_LABEL.to_string(), r)));
+        }
+        if let Some(&first) = engines.first() {
+            observer.started(UNAIDED_LABEL, t0, t1);
+            let scenario = Scenario {
+                engine: first,
+                smoother: false,
+                ..self.clone()
+            };
+            let (run, metrics) = scenario.run_observed(case, false, observer)?;
+            out.push(NamedRun {
+                label: UNAIDED_LABEL.to_string(),
+                run,
+                metrics,
+            });
         }
         Ok(out)
     }

@@ -19,5 +19,8 @@ pub mod record;
 
 pub use case::{truth_states, CaseError, Rd08Case};
 pub use config::{InitialEstimate, InitialSigma, InsEngine, QVariant, Scenario, ScenarioError};
-pub use flight::{fly_filter, run_flight, smooth_flight, FlightData, FlightObserver, NamedRun};
-pub use record::{Estimate, FilterRun, UNAIDED_LABEL};
+pub use flight::{
+    fly_filter, iterated_flight, run_flight, smooth_flight, FlightData, FlightObserver, NamedRun,
+    ITERATED_LABEL,
+};
+pub use record::{Estimate, FilterRun, IteratedReport, UNAIDED_LABEL};

@@ -31,6 +31,11 @@ pub struct CompareOptions {
     /// the UKF).
     #[arg(long)]
     pub smooth: bool,
+    /// Also smooth the flight by Gauss–Newton (the iterated smoother: the batch MAP
+    /// trajectory), from the first engine's estimate at the flight's start; its row is
+    /// "GPS + IEKS" [scenario default: `[iterated_smoother]` if the file has one].
+    #[arg(long)]
+    pub iterated: bool,
     /// Which process-noise variant of eq. 29 the filters use [scenario default: consistent].
     #[arg(long, value_enum)]
     pub q: Option<QChoice>,
@@ -95,6 +100,9 @@ impl CompareOptions {
     pub fn apply(&self, scenario: &mut Scenario) -> Result<(), OptionsError> {
         scenario.engine = self.engines()?[0];
         scenario.smoother |= self.smooth;
+        if self.iterated && scenario.iterated_smoother.is_none() {
+            scenario.iterated_smoother = Some(fusekit::run::IteratedSmoothing::default());
+        }
         scenario.pad.zero_rate &= !self.no_zero_rate;
         if let Some(q) = self.q {
             scenario.q_variant = q.variant();
@@ -223,6 +231,7 @@ mod tests {
             "--engines",
             "ukf,ekf",
             "--smooth",
+            "--iterated",
             "--q",
             "literal",
             "--init",
@@ -240,6 +249,10 @@ mod tests {
         options.apply(&mut s).unwrap();
         assert_eq!(s.engine, EngineKind::Ukf);
         assert!(s.smoother);
+        assert_eq!(
+            s.iterated_smoother,
+            Some(fusekit::run::IteratedSmoothing::default())
+        );
         assert_eq!(s.q_variant, crate::rd08::QVariant::Literal);
         assert_eq!(s.initial_error, crate::rd08::InitialEstimate::DrawnFromP0);
         assert_eq!(s.sigma_points, SigmaPoints::Julier { kappa: -12.0 });
@@ -251,23 +264,29 @@ mod tests {
     fn options_left_out_keep_the_scenario() {
         let base = Scenario::default()
             .with_q_variant(crate::rd08::QVariant::Literal)
-            .with_smoother(true);
+            .with_smoother(true)
+            .with_iterated_smoother(Some(
+                fusekit::run::IteratedSmoothing::default().with_tolerance(0.5),
+            ));
         let mut s = base.clone();
         parse(&[]).unwrap().apply(&mut s).unwrap();
+        assert_eq!(s, base);
+        // `--iterated` keeps the file's settings.
+        let mut s = base.clone();
+        parse(&["--iterated"]).unwrap().apply(&mut s).unwrap();
         assert_eq!(s, base);
     }
 
     #[test]
     fn bad_engine_lists_and_values_are_errors() {
+        let names: Vec<&str> = EngineKind::ALL.iter().map(|e| e.name()).collect();
+        let unknown = format!("unknown engine \"\": expected one of {}", names.join(", "));
         for (args, message) in [
             (
                 &["--engines", "ekf,ekf"][..],
                 "ekf is given twice (entries 1 and 2)",
             ),
-            (
-                &["--engines", ""][..],
-                "unknown engine \"\": expected one of ekf, eskf, ukf, iekf, ieskf",
-            ),
+            (&["--engines", ""][..], unknown.as_str()),
             (
                 &["--pad=-1"][..],
                 "after the command-line options: scenario: pad.duration_s",

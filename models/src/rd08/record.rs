@@ -1,6 +1,7 @@
 //! What an RD-08 filter run produced: the estimates on the IMU grid, the GPS innovations,
 //! the timings, the pad alignment's report, the smoothed pass.
 
+use fusekit::run::Stop;
 use fusekit::Innovation;
 
 use crate::ins::{NE, NX, NZ};
@@ -34,6 +35,21 @@ pub struct FilterRun {
     pub smoothed: Option<Vec<Estimate>>,
     /// Wall time of the smoothing pass (s).
     pub smooth_time_s: f64,
+    /// How the iterated smoother converged, for its run ([`crate::rd08::flight::iterated_flight`]).
+    pub iterated: Option<IteratedReport>,
+}
+
+/// How the iterated smoother's Gauss–Newton went.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IteratedReport {
+    /// Gauss–Newton steps taken.
+    pub iterations: usize,
+    /// Filter passes run, rejected trial steps included.
+    pub passes: u32,
+    /// The MAP cost at dead reckoning and at the result.
+    pub cost: (f64, f64),
+    /// Why it stopped.
+    pub stop: Stop,
 }
 
 impl FilterRun {
@@ -53,6 +69,7 @@ impl FilterRun {
             gps_unused: self.gps_unused,
             smoothed: None,
             smooth_time_s: 0.0,
+            iterated: None,
         })
     }
 
