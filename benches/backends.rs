@@ -8,7 +8,8 @@
 //!   `fusekit-models`, per backend;
 //! - `rd08_flight`: a whole RD-08 flight (the default scenario, 100 Hz IMU, 10 Hz GPS)
 //!   filtered by the EKF and by the UKF (and, unrecorded, by the ESKF and the iterated
-//!   EKFs), single-threaded, through the runner
+//!   EKFs), and smoothed — the error-state RTS (`eskf_rts`, filter and smoother) and the
+//!   iterated smoother to convergence (`ieks`) — single-threaded, through the runner
 //!   (`run_flight`) with every estimate recorded (`Recording::Every(1)`) and with the final
 //!   one only (`Recording::Final`: the filtering alone), beside a hand-written loop making
 //!   the same filter calls (`…_hand_loop`: what the runner's bookkeeping is measured
@@ -25,16 +26,18 @@ use std::time::Duration;
 
 use criterion::{BatchSize, BenchmarkId, Criterion};
 use fusekit::backend::{Backend, Faer, NalgebraDynamic, NalgebraFixed};
-use fusekit::run::Recording;
+use fusekit::run::{IteratedSmoothing, Recording};
 use fusekit::synthetic::{AnglesOf3, CoupledOscillators};
 use fusekit::{
     Continuous, Engine, EngineKind, Euclidean, Filter, FilterError, Innovation, Kalman,
-    MeasurementModel, ProcessNoise,
+    MeasurementModel, ProcessNoise, Smoother,
 };
 use fusekit_models::ins::{Gps, Ins, NE, NU, NX, NZ};
 use fusekit_models::rd08::flight::gps_vector;
 use fusekit_models::rd08::imu::imu_input;
-use fusekit_models::rd08::{run_flight, InsEngine, Rd08Case, Scenario};
+use fusekit_models::rd08::{
+    iterated_flight, run_flight, smooth_flight, InsEngine, Rd08Case, Scenario,
+};
 use fusekit_models::rocket::Rocket;
 use fusekit_models::sensors::{GpsFix, ImuSample};
 use nalgebra::{SMatrix, SVector};
@@ -185,6 +188,7 @@ fn ins_engines<B: Backend>(c: &mut Criterion, ins: &Ins16, backend: B) {
             Engine::Ekf(f) => step(c, "ekf", B::NAME, &f, &u, &z, &gps),
             Engine::Eskf(f) => step(c, "eskf", B::NAME, &f, &u, &z, &gps),
             Engine::Ukf(f) => step(c, "ukf", B::NAME, &f, &u, &z, &gps),
+            Engine::Srukf(f) => step(c, "srukf", B::NAME, &f, &u, &z, &gps),
         }
     }
 }
@@ -348,6 +352,32 @@ fn rd08_flight(c: &mut Criterion, ins: &Ins16) {
             |b| b.iter(|| flight(kind, Recording::Final)),
         );
     }
+    // Smoothing the flight: the error-state EKF recorded with its history, then RTS
+    // (`eskf_rts`); the iterated smoother from the same prior to convergence (`ieks`).
+    g.bench_function(BenchmarkId::new("eskf_rts", &label), |b| {
+        b.iter(|| {
+            let mut f = ins.filter(EngineKind::Eskf);
+            f.record_history(true);
+            let mut run = run_flight(
+                &mut f,
+                imu,
+                gps,
+                &gps_model,
+                t_end,
+                Recording::Every(1),
+                &mut (),
+            )
+            .unwrap();
+            smooth_flight(&f, &mut run).unwrap();
+            run
+        })
+    });
+    let grid = flight(EngineKind::Eskf, Recording::Every(1)).estimates;
+    let data = ins.scenario.flight_data(&ins.case, true).unwrap();
+    let settings = IteratedSmoothing::default();
+    g.bench_function(BenchmarkId::new("ieks", &label), |b| {
+        b.iter(|| iterated_flight(&ins.scenario, &settings, &grid[0], &data, &grid).unwrap())
+    });
     g.finish();
 }
 

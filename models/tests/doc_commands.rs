@@ -7,7 +7,8 @@
 //!   every inline code span that starts with `cargo `;
 //! - `cargo run [--release] --example NAME [-- ARGS]` must name an example of the root
 //!   package (the one `cargo run` picks in this workspace) and runs its binary with ARGS
-//!   — shortened where the real one is long (a 6 s flight, 2 Monte Carlo runs, no plots);
+//!   — shortened where the real one is long (a 6 s flight, 2 Monte Carlo runs or seeds,
+//!   no plots);
 //! - `cargo run [--release] -p fusekit-models --bin fusekit -- ARGS` runs the binary;
 //! - `cargo bench --bench NAME` must name a declared benchmark (benchmarks are not run in
 //!   tests: their figures belong to BENCHMARKS.md);
@@ -152,7 +153,7 @@ fn shortened(program: &str, mut args: Vec<String>) -> Vec<String> {
             }
             args.push("--no-plots".into());
         }
-        "simulate" if !has(&args, "--duration") => {
+        "simulate" | "iterated_smoother" if !has(&args, "--duration") => {
             args.extend(["--duration".into(), "6".into()]);
         }
         "compare" => args.push("--no-plots".into()),
