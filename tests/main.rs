@@ -13,6 +13,7 @@ mod config_round_trip;
 mod cuts;
 mod examples;
 mod fixed_lag;
+mod imm;
 mod ins_model;
 mod iterated;
 mod iterated_smoother;

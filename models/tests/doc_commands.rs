@@ -233,40 +233,57 @@ fn every_documented_command_runs_as_written() {
     let top = Path::new(env!("CARGO_TARGET_TMPDIR"))
         .join("doc_commands")
         .join(std::process::id().to_string());
-    let mut ran = 0;
-    for doc in documents() {
-        let found = commands(&doc);
-        let stem = doc.file_stem().unwrap().to_string_lossy().into_owned();
-        let dir = top.join(stem);
-        let _ = fs::remove_dir_all(&dir);
-        fs::create_dir_all(&dir).unwrap();
-        for command in &found {
-            let Plan::Run(program, args) = plan(command) else {
-                continue;
-            };
-            let out = Command::new(&program)
-                .args(&args)
-                .current_dir(&dir)
-                .output()
-                .unwrap();
-            assert!(
-                out.status.success(),
-                "{}: `{}` ran as `{} {}`: {:?}\n{}{}",
-                command.at,
-                command.words.join(" "),
-                program.display(),
-                args.join(" "),
-                out.status,
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
-            ran += 1;
-        }
-    }
+    // Each document's commands run in order in a folder of its own (a later one may read
+    // what an earlier one wrote); the documents run side by side.
+    let ran: usize = std::thread::scope(|scope| {
+        let runs: Vec<_> = documents()
+            .into_iter()
+            .map(|doc| {
+                let top = &top;
+                scope.spawn(move || run_document(&doc, top))
+            })
+            .collect();
+        runs.into_iter()
+            .map(|r| r.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .sum()
+    });
     // README's main job, docs/cli.md's four commands, docs/rd08.md's and
     // docs/framework.md's examples at the least.
     assert!(ran >= 7, "only {ran} documented commands ran");
     let _ = fs::remove_dir_all(&top);
+}
+
+/// Runs `doc`'s commands in order in its folder under `top`: how many ran.
+fn run_document(doc: &Path, top: &Path) -> usize {
+    let found = commands(doc);
+    let stem = doc.file_stem().unwrap().to_string_lossy().into_owned();
+    let dir = top.join(stem);
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    let mut ran = 0;
+    for command in &found {
+        let Plan::Run(program, args) = plan(command) else {
+            continue;
+        };
+        let out = Command::new(&program)
+            .args(&args)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}: `{}` ran as `{} {}`: {:?}\n{}{}",
+            command.at,
+            command.words.join(" "),
+            program.display(),
+            args.join(" "),
+            out.status,
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        ran += 1;
+    }
+    ran
 }
 
 /// The reader finds commands in shell blocks (with continuations and comments), `$ `

@@ -9,7 +9,7 @@ use super::smoother::{
 };
 use super::{
     CovarianceUpdate, Filter, Gate, Innovation, IteratedUpdate, KalmanConfig, Normalization,
-    ProcessNoise,
+    ProcessNoise, SetEstimate,
 };
 use crate::autodiff::jacobian;
 use crate::backend::{sparse_sandwich, symmetrize, vectorized, Backend, NalgebraFixed};
@@ -543,6 +543,31 @@ where
             #[inline(always)]
             || tangent_covariance(&self.chart, &self.space, &self.x, &self.p),
         )
+    }
+}
+
+impl<P, Sp, C, const N: usize, const K: usize, const D: usize, const U: usize, B>
+    SetEstimate<N, D, U> for Kalman<P, Sp, C, N, K, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    C: StateSpace<N, K>,
+    B: Backend,
+{
+    /// The tangent covariance written in the engine's chart: for the additive EKF as
+    /// [`ambient_covariance`] writes it (as [`Kalman::ekf`] takes `P₀`), for a manifold
+    /// chart through its Jacobian from the tangent space.
+    fn set_estimate(&mut self, x: SVector<f64, N>, p: SMatrix<f64, D, D>) -> Result<()> {
+        check_finite("estimate", x.as_slice())?;
+        check_finite("covariance", p.as_slice())?;
+        self.p = if C::EUCLIDEAN && K == N {
+            SMatrix::from_column_slice(ambient_covariance(&self.space, &x, &p).as_slice())
+        } else {
+            let l: SMatrix<f64, K, D> = chart_jacobian(&self.space, &self.chart, &x);
+            symmetrize(&(l * p * l.transpose()))
+        };
+        self.x = x;
+        Ok(())
     }
 }
 

@@ -19,6 +19,7 @@
 
 mod by_name;
 mod fixed_lag;
+mod imm;
 mod kalman;
 mod linearize;
 mod nominal;
@@ -28,6 +29,7 @@ mod ukf;
 
 pub use by_name::{Engine, EngineKind, FilterBuilder, InitialCovariance};
 pub use fixed_lag::FixedLag;
+pub use imm::{Imm, ModeProbabilities, SetEstimate};
 pub use kalman::{Ekf, Eskf, Kalman};
 pub use nominal::{Nominal, NominalCost, NominalPass};
 pub use particle::{ParticleConfig, ParticleFilter};
