@@ -192,12 +192,8 @@ fn dense_gauss_newton(
     v
 }
 
-/// On a 30-step nonlinear window (a pendulum 0.8 rad from its prior mean, measured by a
-/// nonlinear scalar), the iterated smoother reaches the minimum a dense Gauss–Newton over
-/// all 32 unknowns finds: the same cost and the same trajectory, to round-off. Its costs
-/// decrease at every iterate.
-#[test]
-fn a_short_window_reaches_the_dense_gauss_newton_minimum() {
+/// The window's torques, its measurements and the prior (mean, σ).
+fn window() -> (Vec<f64>, Vec<f64>, (SVector<f64, 2>, f64)) {
     let mut normal = normals(11);
     let u: Vec<f64> = (0..STEPS).map(|k| (k as f64 * 0.4).cos() * 2.0).collect();
     let mut truth = Vector2::new(1.2, -0.5);
@@ -209,7 +205,79 @@ fn a_short_window_reaches_the_dense_gauss_newton_minimum() {
             z.push(Height.measure(&truth)[0] + normal() * SIGMA_Z);
         }
     }
-    let prior = (Vector2::new(0.4, 0.0), 0.7);
+    (u, z, (Vector2::new(0.4, 0.0), 0.7))
+}
+
+type PendulumPass = fusekit::engine::NominalPass<Discrete<Pendulum>, Euclidean, 2, 2, 1>;
+
+/// What the iterated smoother takes for the window: inputs, the measurement stream, the
+/// pass from the prior.
+fn smoother_inputs(
+    u: &[f64],
+    z: &[f64],
+    prior: (SVector<f64, 2>, f64),
+) -> (
+    fusekit::run::InputStream<1>,
+    Stream<Height, 1>,
+    PendulumPass,
+) {
+    let times: Vec<f64> = (0..=STEPS).map(|k| k as f64 * DT).collect();
+    let mut held: Vec<SVector<f64, 1>> = u.iter().map(|&v| Vector1::new(v)).collect();
+    held.push(Vector1::new(0.0));
+    let inputs = fusekit::run::InputStream::zero_order_hold(&times, &held).unwrap();
+    let stamps: Vec<f64> = (1..=STEPS / EVERY)
+        .map(|i| (i * EVERY) as f64 * DT)
+        .collect();
+    let values = z.iter().map(|&v| Vector1::new(v)).collect();
+    let stream = Stream::new("height", Height, stamps, values).unwrap();
+    let pass = FilterBuilder::new(Discrete(Pendulum), Euclidean)
+        .initial(
+            prior.0,
+            SMatrix::<f64, 2, 2>::identity() * (prior.1 * prior.1),
+        )
+        .noise(ProcessNoise::from_inputs(SMatrix::<f64, 1, 1>::new(
+            SIGMA_W * SIGMA_W,
+        )))
+        .nominal_pass()
+        .unwrap();
+    (inputs, stream, pass)
+}
+
+/// The iteration's other stops on the same window: at the iteration limit it returns its
+/// last iterate, having taken exactly that many steps; below the round-off floor (a
+/// tolerance of 1e-14 σ, where no halving of the step can lower the cost in its last
+/// bits) it stops for want of descent at the converged cost.
+#[test]
+fn the_iteration_stops_at_its_limit_and_at_the_round_off_floor() {
+    let (u, z, prior) = window();
+    let config = RunConfig::default().with_time_tolerance(1e-9);
+    let smooth = |settings: IteratedSmoothing| {
+        let (inputs, mut stream, mut pass) = smoother_inputs(&u, &z, prior);
+        iterated_smooth(&mut pass, &inputs, &mut [&mut stream], &config, &settings).unwrap()
+    };
+    let limited = smooth(IteratedSmoothing::default().with_max_iterations(2));
+    assert_eq!(limited.stop, Stop::MaxIterations);
+    assert_eq!(limited.costs.len(), 3, "{:?}", limited.costs);
+    assert_eq!(limited.estimates.len(), STEPS + 1);
+    let converged = smooth(IteratedSmoothing::default().with_tolerance(1e-8));
+    let floor = smooth(IteratedSmoothing::default().with_tolerance(1e-14));
+    assert_eq!(floor.stop, Stop::NoDescent, "steps {:?}", floor.steps);
+    assert!(floor.costs.windows(2).all(|c| c[1] < c[0]));
+    let (a, b) = (
+        *floor.costs.last().unwrap(),
+        *converged.costs.last().unwrap(),
+    );
+    assert!((a - b).abs() <= 1e-12 * b, "{a} vs {b}");
+    assert!(limited.costs[2] > b, "two steps are not yet at the minimum");
+}
+
+/// On a 30-step nonlinear window (a pendulum 0.8 rad from its prior mean, measured by a
+/// nonlinear scalar), the iterated smoother reaches the minimum a dense Gauss–Newton over
+/// all 32 unknowns finds: the same cost and the same trajectory, to round-off. Its costs
+/// decrease at every iterate.
+#[test]
+fn a_short_window_reaches_the_dense_gauss_newton_minimum() {
+    let (u, z, prior) = window();
 
     let cost =
         |v: &SVector<f64, UNKNOWNS>| residuals(v, (&prior.0, prior.1), &u, &z).norm_squared();
@@ -220,25 +288,7 @@ fn a_short_window_reaches_the_dense_gauss_newton_minimum() {
     start[1] = prior.0[1];
     let dense = dense_gauss_newton(start, cost, linearise);
 
-    let times: Vec<f64> = (0..=STEPS).map(|k| k as f64 * DT).collect();
-    let mut held: Vec<SVector<f64, 1>> = u.iter().map(|&v| Vector1::new(v)).collect();
-    held.push(Vector1::new(0.0));
-    let inputs = fusekit::run::InputStream::zero_order_hold(&times, &held).unwrap();
-    let stamps: Vec<f64> = (1..=STEPS / EVERY)
-        .map(|i| (i * EVERY) as f64 * DT)
-        .collect();
-    let values = z.iter().map(|&v| Vector1::new(v)).collect();
-    let mut stream = Stream::new("height", Height, stamps, values).unwrap();
-    let mut pass = FilterBuilder::new(Discrete(Pendulum), Euclidean)
-        .initial(
-            prior.0,
-            SMatrix::<f64, 2, 2>::identity() * (prior.1 * prior.1),
-        )
-        .noise(ProcessNoise::from_inputs(SMatrix::<f64, 1, 1>::new(
-            SIGMA_W * SIGMA_W,
-        )))
-        .nominal_pass()
-        .unwrap();
+    let (inputs, mut stream, mut pass) = smoother_inputs(&u, &z, prior);
     let settings = IteratedSmoothing::default().with_tolerance(1e-8);
     let out = iterated_smooth(
         &mut pass,
