@@ -153,7 +153,7 @@ fn shortened(program: &str, mut args: Vec<String>) -> Vec<String> {
             }
             args.push("--no-plots".into());
         }
-        "simulate" | "iterated_smoother" if !has(&args, "--duration") => {
+        "simulate" | "iterated_smoother" | "imm" if !has(&args, "--duration") => {
             args.extend(["--duration".into(), "6".into()]);
         }
         "compare" => args.push("--no-plots".into()),
