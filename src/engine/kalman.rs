@@ -3,7 +3,7 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use super::linearize::{process_noise, step_jacobians};
+use super::linearize::{measurement_at, process_noise, step_jacobians};
 use super::smoother::{
     rts, PredictRecord, SmoothedEstimate, Smoother, MIN_CONDITIONAL_VARIANCE_RATIO,
 };
@@ -159,20 +159,7 @@ where
         noise: ProcessNoise<U, D>,
         t0: f64,
     ) -> Result<Self> {
-        check_finite("initial state", x0.as_slice())?;
-        check_finite("initial covariance", p0.as_slice())?;
-        if !t0.is_finite() {
-            return Err(FilterError::InvalidConfig {
-                what: format!("initial time {t0} is not finite"),
-            });
-        }
-        let scale = p0.diagonal().amax().max(1.0);
-        let jitter = SMatrix::<f64, K, K>::identity() * (1e-12 * scale);
-        if (p0 + jitter).cholesky().is_none() {
-            return Err(FilterError::NotPositiveDefinite {
-                which: "initial covariance",
-            });
-        }
+        super::check_start(&x0, &p0, t0)?;
         Ok(Self {
             propagator,
             space,
@@ -305,15 +292,7 @@ where
     where
         H: MeasurementModel<N, M>,
     {
-        check_finite("measurement z", z.as_slice())?;
-        let r = model.noise_at(&self.x, self.t);
-        check_finite("measurement noise R", r.as_slice())?;
-        let (zhat, h) = jacobian(&SVector::<f64, K>::zeros(), |d| {
-            model.measure(&self.chart.plus(&lift::<Dual<K>, N>(&self.x), d))
-        });
-        check_finite("predicted measurement", zhat.as_slice())?;
-        let nu = model.residual(z, &zhat);
-        check_finite("innovation", nu.as_slice())?;
+        let (r, h, nu) = measurement_at(model, &self.chart, &self.x, self.t, z)?;
         let (ph, s) = self.backend.innovation(&h, &self.p, &r);
         let (nis, gain) =
             self.backend

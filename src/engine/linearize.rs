@@ -188,6 +188,35 @@ where
     .1
 }
 
+/// A measurement linearised at `x` in chart `C`: its noise `R(x, t)`, the Jacobian
+/// `H = ∂h(x ⊞ δ)/∂δ` at `δ = 0` and the residual `z ⊟ h(x)`, each checked finite (`z`
+/// first, so that a bad measurement is named before anything is computed from it).
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+pub(crate) fn measurement_at<H, C, const N: usize, const K: usize, const M: usize>(
+    model: &H,
+    chart: &C,
+    x: &SVector<f64, N>,
+    t: f64,
+    z: &SVector<f64, M>,
+) -> crate::error::Result<(SMatrix<f64, M, M>, SMatrix<f64, M, K>, SVector<f64, M>)>
+where
+    H: crate::model::MeasurementModel<N, M>,
+    C: StateSpace<N, K>,
+{
+    use crate::error::check_finite;
+    check_finite("measurement z", z.as_slice())?;
+    let r = model.noise_at(x, t);
+    check_finite("measurement noise R", r.as_slice())?;
+    let (zhat, h) = jacobian(&SVector::<f64, K>::zeros(), |d| {
+        model.measure(&chart.plus(&lift::<Dual<K>, N>(x), d))
+    });
+    check_finite("predicted measurement", zhat.as_slice())?;
+    let nu = model.residual(z, &zhat);
+    check_finite("innovation", nu.as_slice())?;
+    Ok((r, h, nu))
+}
+
 /// The process noise of one step in chart `C` (size `K`), given `G` of the step, written
 /// into `q` (every entry).
 #[inline(always)]

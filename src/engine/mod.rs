@@ -154,6 +154,30 @@ where
     Ok(true)
 }
 
+/// Checks an engine's start: `x0`, `p0` and `t0` finite, and `p0` positive semi-definite
+/// to round-off (it factors with a jitter of 1e-12 of its largest variance, or of 1).
+pub(crate) fn check_start<const N: usize, const K: usize>(
+    x0: &SVector<f64, N>,
+    p0: &SMatrix<f64, K, K>,
+    t0: f64,
+) -> Result<()> {
+    crate::error::check_finite("initial state", x0.as_slice())?;
+    crate::error::check_finite("initial covariance", p0.as_slice())?;
+    if !t0.is_finite() {
+        return Err(FilterError::InvalidConfig {
+            what: format!("initial time {t0} is not finite"),
+        });
+    }
+    let scale = p0.diagonal().amax().max(1.0);
+    let jitter = SMatrix::<f64, K, K>::identity() * (1e-12 * scale);
+    if (p0 + jitter).cholesky().is_none() {
+        return Err(FilterError::NotPositiveDefinite {
+            which: "initial covariance",
+        });
+    }
+    Ok(())
+}
+
 /// The record of one measurement update.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Innovation<const M: usize> {

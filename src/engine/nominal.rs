@@ -19,7 +19,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use super::linearize::step_jacobians;
+use super::linearize::{measurement_at, step_jacobians};
 use super::smoother::PredictRecord;
 use super::ProcessNoise;
 use super::{CovarianceUpdate, Filter, Gate, Innovation, InputNoiseScaling, KalmanConfig};
@@ -135,23 +135,8 @@ where
         t0: f64,
         config: KalmanConfig,
     ) -> Result<Self> {
-        check_finite("initial state", x0.as_slice())?;
-        check_finite("initial covariance", p0.as_slice())?;
-        if !t0.is_finite() {
-            return Err(FilterError::InvalidConfig {
-                what: format!("initial time {t0} is not finite"),
-            });
-        }
+        super::check_start(&x0, &p0, t0)?;
         config.validate()?;
-        let scale = p0.diagonal().amax().max(1.0);
-        if (p0 + SMatrix::<f64, D, D>::identity() * (1e-12 * scale))
-            .cholesky()
-            .is_none()
-        {
-            return Err(FilterError::NotPositiveDefinite {
-                which: "initial covariance",
-            });
-        }
         let mut pass = Self {
             propagator,
             space,
@@ -173,8 +158,6 @@ where
             backend: NalgebraFixed,
         };
         pass.restart(Nominal::dead_reckoning(x0))?;
-        pass.decisions.clear();
-        pass.replay = false;
         Ok(pass)
     }
 
@@ -362,15 +345,8 @@ where
     where
         H: MeasurementModel<N, M>,
     {
-        check_finite("measurement z", z.as_slice())?;
-        let r = model.noise_at(&self.x, self.t);
-        check_finite("measurement noise R", r.as_slice())?;
-        let (zhat, h) = jacobian(&SVector::<f64, D>::zeros(), |d| {
-            model.measure(&self.space.plus(&lift::<Dual<D>, N>(&self.x), d))
-        });
-        check_finite("predicted measurement", zhat.as_slice())?;
-        let y = model.residual(z, &zhat);
-        check_finite("innovation", y.as_slice())?;
+        // The residual at the nominal, `y = z ⊟ h(x̄)`, and the filter's innovation in δ.
+        let (r, h, y) = measurement_at(model, &self.space, &self.x, self.t, z)?;
         let nu = y - h * self.delta;
         let (ph, s) = self.backend.innovation(&h, &self.p, &r);
         let (nis, gain) =
