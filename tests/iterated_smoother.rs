@@ -22,6 +22,17 @@ fn normals(seed: u64) -> impl FnMut() -> f64 {
     move || StandardNormal.sample(&mut rng)
 }
 
+/// The iteration converged (with its costs and steps in the message if not).
+fn assert_converged<const N: usize, const D: usize>(out: &fusekit::run::IteratedSmoothed<N, D>) {
+    assert_eq!(
+        out.stop,
+        Stop::Converged,
+        "costs {:?}, steps {:?}",
+        out.costs,
+        out.steps
+    );
+}
+
 /// On a linear-Gaussian model the first Gauss–Newton step from dead reckoning is the exact
 /// MAP trajectory: the iteration stops at the second step (below the tolerance), and the
 /// result is the Kalman RTS smoother's — the same linear algebra in other coordinates, so
@@ -75,13 +86,7 @@ fn a_linear_model_is_the_rts_smoother_after_one_step() {
         &settings,
     )
     .unwrap();
-    assert_eq!(
-        out.stop,
-        Stop::Converged,
-        "costs {:?}, steps {:?}",
-        out.costs,
-        out.steps
-    );
+    assert_converged(&out);
     assert_eq!(out.costs.len(), 2, "one step: {:?}", out.costs);
     assert!(out.costs[1] < out.costs[0]);
     assert_eq!(out.estimates.len(), rts.len());
@@ -298,13 +303,7 @@ fn a_short_window_reaches_the_dense_gauss_newton_minimum() {
         &settings,
     )
     .unwrap();
-    assert_eq!(
-        out.stop,
-        Stop::Converged,
-        "costs {:?}, steps {:?}",
-        out.costs,
-        out.steps
-    );
+    assert_converged(&out);
     assert!(
         out.costs.len() > 3,
         "a nonlinear problem takes several steps: {:?}",
@@ -392,13 +391,7 @@ fn the_ahrs_cost_decreases_to_convergence_on_the_quaternion() {
         &IteratedSmoothing::default().with_tolerance(1e-6),
     )
     .unwrap();
-    assert_eq!(
-        out.stop,
-        Stop::Converged,
-        "costs {:?}, steps {:?}",
-        out.costs,
-        out.steps
-    );
+    assert_converged(&out);
     assert!(out.costs.windows(2).all(|c| c[1] < c[0]), "{:?}", out.costs);
     let iterated = fusekit::run::on_grid(&out.estimates, &grid, 1e-9).unwrap();
     let rms = |est: &[fusekit::run::Estimate<7, 6>]| {
