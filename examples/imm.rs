@@ -60,7 +60,11 @@ fn mode(scenario: &Scenario, case: &Rd08Case, scale: f64) -> Result<Mode> {
     Ok(scenario.builder(x0, t0).noise(noise).eskf()?)
 }
 
-fn fly<F: Filter<NX, NE, NU>>(filter: &mut F, scenario: &Scenario, case: &Rd08Case) -> Result<RunMetrics> {
+fn fly<F: Filter<NX, NE, NU>>(
+    filter: &mut F,
+    scenario: &Scenario,
+    case: &Rd08Case,
+) -> Result<RunMetrics> {
     let imu = &case.log.imu;
     let t_end = imu.last().map_or(f64::NAN, |s| s.t);
     let run = run_flight(
@@ -93,7 +97,10 @@ fn run(args: Args) -> Result<()> {
         // The flight starts in the boost, leaves it at 0.3/s (the burn lasts 4.9 s) and
         // returns at 1e-3/s.
         let mut imm = Imm::new(
-            vec![mode(&scenario, &case, args.boost_scale)?, mode(&scenario, &case, 1.0)?],
+            vec![
+                mode(&scenario, &case, args.boost_scale)?,
+                mode(&scenario, &case, 1.0)?,
+            ],
             InsSpace::default(),
             vec![1.0, 0.0],
             vec![vec![0.0, 0.3], vec![1e-3, 0.0]],

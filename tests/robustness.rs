@@ -16,7 +16,7 @@ use fusekit_models::ins::{NE, NX};
 use fusekit_models::io::{self, parse_gps, parse_imu, parse_truth, IoError, ReadOptions};
 use fusekit_models::rd08::{run_flight, truth_states, FilterRun, InsEngine, Rd08Case, Scenario};
 use fusekit_models::rocket::TruthSample;
-use fusekit_models::sensors::{simulate_sensors, GpsFix, ImuSample, SensorConfig};
+use fusekit_models::sensors::{simulate_sensors, GpsFix, ImuSample, SensorConfig, SensorLog};
 use nalgebra::{Matrix3, SMatrix, Vector3, Vector4};
 use proptest::prelude::*;
 use rand::SeedableRng;
@@ -403,72 +403,83 @@ fn long_run_seconds() -> f64 {
         .unwrap_or(3600.0)
 }
 
-#[test]
-fn long_run_keeps_the_covariance_positive_definite_and_the_quaternion_unit() {
+/// An hour of 100 Hz IMU at rest with 10 Hz GPS (`long_run_seconds`) through `scenario`'s
+/// engine: P symmetric, positive definite and bounded and |q| = 1 at every minute, every
+/// fix fused. One test per engine, so that they run side by side.
+fn long_run(scenario: Scenario) {
     let duration = long_run_seconds();
     let truth = [at_rest(0.0), at_rest(duration)];
-    let log = simulate_sensors(&truth, &SensorConfig::default()).unwrap();
+    // The hour's log, simulated once for the three engines' tests.
+    static LOG: std::sync::OnceLock<SensorLog> = std::sync::OnceLock::new();
+    let log = LOG.get_or_init(|| simulate_sensors(&truth, &SensorConfig::default()).unwrap());
     let x0 = truth_states(&truth[..1], &Vector3::zeros(), &Vector3::zeros())[0];
     let started = Instant::now();
-    for scenario in [
-        Scenario::default(),
-        gated().with_engine(fusekit::EngineKind::Eskf),
-        Scenario::default().with_engine(fusekit::EngineKind::Ukf),
-    ] {
-        let mut filter = scenario
-            .build_filter_at(scenario.initial_estimate(&x0), 0.0)
-            .unwrap();
-        let chunk = 6_000; // 60 s: check P and q every minute
-        let mut checks = 0;
-        let mut fused = 0;
-        let mut a = 0;
-        while a + 1 < log.imu.len() {
-            let b = (a + chunk).min(log.imu.len() - 1);
-            let fixes = fixes_in(&log.gps, filter.time(), a == 0, log.imu[b].t);
-            let run = run_flight(
-                &mut filter,
-                &log.imu[a..=b],
-                fixes,
-                &scenario.gps_model(),
-                log.imu[b].t,
-                Recording::Every(1),
-                &mut (),
-            )
-            .unwrap();
-            fused += run.innovations.len();
-            // Symmetric (every engine symmetrises, so exactly: Cholesky reads one triangle
-            // only, and would not see an asymmetry), positive definite and bounded.
-            let p: SMatrix<f64, NE, NE> = filter.covariance();
-            assert_eq!(p, p.transpose(), "P not symmetric at t = {}", filter.time());
-            assert!(p.cholesky().is_some(), "P not SPD at t = {}", filter.time());
-            let sd_h = p[(5, 5)].sqrt();
-            assert!(sd_h < 10.0, "σ_h = {sd_h} m at t = {}", filter.time());
-            let q = filter.estimate().fixed_rows::<4>(6).norm();
-            assert!(
-                (q - 1.0).abs() < 1e-12,
-                "|q| = {q} at t = {}",
-                filter.time()
-            );
-            checks += 1;
-            a = b;
-        }
-        assert!((filter.time() - duration).abs() < 1e-6);
-        assert_eq!(
-            fused,
-            log.gps.len(),
-            "every fix fused, the one at t0 included"
+    let mut filter = scenario
+        .build_filter_at(scenario.initial_estimate(&x0), 0.0)
+        .unwrap();
+    let chunk = 6_000; // 60 s: check P and q every minute
+    let mut checks = 0;
+    let mut fused = 0;
+    let mut a = 0;
+    while a + 1 < log.imu.len() {
+        let b = (a + chunk).min(log.imu.len() - 1);
+        let fixes = fixes_in(&log.gps, filter.time(), a == 0, log.imu[b].t);
+        let run = run_flight(
+            &mut filter,
+            &log.imu[a..=b],
+            fixes,
+            &scenario.gps_model(),
+            log.imu[b].t,
+            // Only the filter at the chunk's end is checked: no estimate recorded.
+            Recording::Final,
+            &mut (),
+        )
+        .unwrap();
+        fused += run.innovations.len();
+        // Symmetric (every engine symmetrises, so exactly: Cholesky reads one triangle
+        // only, and would not see an asymmetry), positive definite and bounded.
+        let p: SMatrix<f64, NE, NE> = filter.covariance();
+        assert_eq!(p, p.transpose(), "P not symmetric at t = {}", filter.time());
+        assert!(p.cholesky().is_some(), "P not SPD at t = {}", filter.time());
+        let sd_h = p[(5, 5)].sqrt();
+        assert!(sd_h < 10.0, "σ_h = {sd_h} m at t = {}", filter.time());
+        let q = filter.estimate().fixed_rows::<4>(6).norm();
+        assert!(
+            (q - 1.0).abs() < 1e-12,
+            "|q| = {q} at t = {}",
+            filter.time()
         );
-        println!(
-            "{:?}: {duration} s at 100 Hz ({} IMU steps, {fused} GPS updates), P SPD and |q| = 1 at {checks} checks; final σ_h {:.2} m",
-            scenario.engine,
-            log.imu.len() - 1,
-            filter.covariance()[(5, 5)].sqrt()
-        );
+        checks += 1;
+        a = b;
     }
+    assert!((filter.time() - duration).abs() < 1e-6);
+    assert_eq!(
+        fused,
+        log.gps.len(),
+        "every fix fused, the one at t0 included"
+    );
     println!(
-        "long run: every engine in {:.1} s of test time",
+        "{:?}: {duration} s at 100 Hz ({} IMU steps, {fused} GPS updates), P SPD and |q| = 1 at {checks} checks; final σ_h {:.2} m, {:.1} s of test time",
+        scenario.engine,
+        log.imu.len() - 1,
+        filter.covariance()[(5, 5)].sqrt(),
         started.elapsed().as_secs_f64()
     );
+}
+
+#[test]
+fn long_run_keeps_the_ekf_covariance_positive_definite_and_the_quaternion_unit() {
+    long_run(Scenario::default());
+}
+
+#[test]
+fn long_run_keeps_the_gated_eskf_covariance_positive_definite_and_the_quaternion_unit() {
+    long_run(gated().with_engine(fusekit::EngineKind::Eskf));
+}
+
+#[test]
+fn long_run_keeps_the_ukf_covariance_positive_definite_and_the_quaternion_unit() {
+    long_run(Scenario::default().with_engine(fusekit::EngineKind::Ukf));
 }
 
 // ---------------------------------------------------------------- fuzzing
