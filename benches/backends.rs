@@ -183,12 +183,13 @@ fn ins_engines<B: Backend>(c: &mut Criterion, ins: &Ins16, backend: B) {
     let gps = ins.scenario.gps_model();
     for kind in EngineKind::ALL {
         let (f, u, z) = ins.warmed(kind);
-        // Each engine stepped as its own type, without the enum's dispatch.
+        // Each engine stepped as its own type, without the enum's dispatch, under its
+        // own name (the iterated EKFs are the EKF types with another policy).
         match f.with_backend(backend.clone()) {
-            Engine::Ekf(f) => step(c, "ekf", B::NAME, &f, &u, &z, &gps),
-            Engine::Eskf(f) => step(c, "eskf", B::NAME, &f, &u, &z, &gps),
-            Engine::Ukf(f) => step(c, "ukf", B::NAME, &f, &u, &z, &gps),
-            Engine::Srukf(f) => step(c, "srukf", B::NAME, &f, &u, &z, &gps),
+            Engine::Ekf(f) => step(c, kind.name(), B::NAME, &f, &u, &z, &gps),
+            Engine::Eskf(f) => step(c, kind.name(), B::NAME, &f, &u, &z, &gps),
+            Engine::Ukf(f) => step(c, kind.name(), B::NAME, &f, &u, &z, &gps),
+            Engine::Srukf(f) => step(c, kind.name(), B::NAME, &f, &u, &z, &gps),
         }
     }
 }
