@@ -22,6 +22,10 @@ use crate::model::{MeasurementModel, Propagator};
 use crate::scalar::lift;
 use crate::stats::chi2_quantile;
 
+/// `(P Hᵀ, S, gain)` of an iterated update at an iterate.
+type IterateGain<const K: usize, const M: usize> =
+    (SMatrix<f64, K, M>, SMatrix<f64, M, M>, SMatrix<f64, K, M>);
+
 /// A linearised Kalman filter whose covariance lives in chart `C` (`K` coordinates).
 ///
 /// - `P`: the propagator (model + discretisation), `Sp`: the model's state space
@@ -321,15 +325,21 @@ where
         }
         let (dx, h, gain, ph) = match self.config.iterated {
             Some(it) if it.max_iterations > 1 => {
-                let (dx, h, iterations) = self.iterate(model, z, &r, it, (h, nu, s), gain * nu)?;
+                let (dx, h, iterations, formed) =
+                    self.iterate(model, z, &r, it, (h, nu, s), gain * nu)?;
                 record.iterations = iterations;
-                let (ph, s) = self.backend.innovation(&h, &self.p, &r);
-                let (_, gain) =
-                    self.backend
-                        .gain(&s, &ph, &nu)
-                        .ok_or(FilterError::NotPositiveDefinite {
-                            which: "innovation covariance S at the final iterate",
-                        })?;
+                let (ph, gain) = match formed {
+                    Some((ph, _, gain)) => (ph, gain),
+                    None => {
+                        let (ph, s) = self.backend.innovation(&h, &self.p, &r);
+                        let (_, gain) = self.backend.gain(&s, &ph, &nu).ok_or(
+                            FilterError::NotPositiveDefinite {
+                                which: "innovation covariance S at the final iterate",
+                            },
+                        )?;
+                        (ph, gain)
+                    }
+                };
                 (dx, h, gain, ph)
             }
             _ => (gain * nu, h, gain, ph),
@@ -361,8 +371,9 @@ where
 
     /// The iterated update's Gauss–Newton loop ([`IteratedUpdate`]) in the chart at the
     /// prior `x̂`, from the linearisation at `x̂` (`H`, `ν`, `S`) and the EKF's step
-    /// `first`: the final correction `δ`, the Jacobian of `h(x̂ ⊞ δ)` at it, and the steps
-    /// taken.
+    /// `first`: the final correction `δ`, the Jacobian of `h(x̂ ⊞ δ)` at it, the steps
+    /// taken, and `(P Hᵀ, S, gain)` at it when the loop formed them (stopping below the
+    /// tolerance), which the update then need not form again.
     ///
     /// Every iterate is `δ = P a` (each Gauss–Newton target is `P Hᵀ S⁻¹ y`, and a halved
     /// step stays on the segment), so the prior term of the cost, `δᵀ P⁻¹ δ = aᵀ δ`, needs
@@ -378,7 +389,7 @@ where
         it: IteratedUpdate,
         (h, nu, s): (SMatrix<f64, M, K>, SVector<f64, M>, SMatrix<f64, M, M>),
         first: SVector<f64, K>,
-    ) -> Result<(SVector<f64, K>, SMatrix<f64, M, K>, u32)>
+    ) -> Result<(SVector<f64, K>, SMatrix<f64, M, K>, u32, Option<IterateGain<K, M>>)>
     where
         H: MeasurementModel<N, M>,
     {
@@ -410,6 +421,8 @@ where
         let mut cost_at = cost(&a, &delta, &nu);
         let (mut target, mut a_target) = (first, weights(&h, &s, &nu)?);
         let mut iterations = 0;
+        // `(P Hᵀ, S, gain)` at the current δ, once formed there (below, after each step).
+        let mut gain_at = None;
         loop {
             // A Gauss–Newton step, halved while it raises the cost (or leaves `h`'s
             // domain); one that cannot be made to lower it is not taken.
@@ -432,12 +445,12 @@ where
                 alpha *= 0.5;
             }
             let Some((next, a_next, h_next, nu_next, c)) = accepted else {
-                return Ok((delta, h_at, iterations.max(1)));
+                return Ok((delta, h_at, iterations.max(1), gain_at));
             };
             (delta, a, h_at, cost_at) = (next, a_next, h_next, c);
             iterations += 1;
             if iterations >= it.max_iterations {
-                return Ok((delta, h_at, iterations));
+                return Ok((delta, h_at, iterations, None));
             }
             // The next target: the gain at δ applied to the innovation linearised there. One
             // below the tolerance is not taken (for a linear model, the first step is the
@@ -452,13 +465,14 @@ where
                     })?;
             target = gain * y;
             a_target = weights(&h_at, &s, &y)?;
+            gain_at = Some((ph, s, gain));
             let moved = (target - delta)
                 .iter()
                 .zip(sd.iter())
                 .map(|(d, s)| if *s > 0.0 { (d / s).abs() } else { 0.0 })
                 .fold(0.0, f64::max);
             if moved <= it.tolerance {
-                return Ok((delta, h_at, iterations));
+                return Ok((delta, h_at, iterations, gain_at));
             }
         }
     }
