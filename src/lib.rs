@@ -73,7 +73,7 @@ pub use dual::Dual;
 pub use engine::{
     CholeskyRepair, CovarianceUpdate, Ekf, Engine, EngineKind, Eskf, Filter, FilterBuilder, Gate,
     Innovation, InputNoiseScaling, IteratedUpdate, Kalman, KalmanConfig, Normalization,
-    ProcessNoise, SigmaPoints, SmoothedEstimate, Smoother, Ukf, UkfConfig,
+    ProcessNoise, SigmaPoints, SmoothedEstimate, Smoother, Srukf, Ukf, UkfConfig,
 };
 pub use error::FilterError;
 pub use manifold::{Euclidean, QuaternionBlock, StateSpace};

@@ -27,4 +27,5 @@ mod rd08_montecarlo;
 mod rd08_threads;
 mod robustness;
 mod run;
+mod srukf;
 mod two_codes_agree;

@@ -96,6 +96,7 @@ fn count_on<B: Backend>(
         Engine::Ekf(f) => count(f.with_backend(backend), case, gps, warm),
         Engine::Eskf(f) => count(f.with_backend(backend), case, gps, warm),
         Engine::Ukf(f) => count(f.with_backend(backend), case, gps, warm),
+        Engine::Srukf(f) => count(f.with_backend(backend), case, gps, warm),
     }
 }
 
@@ -138,14 +139,14 @@ fn filter_steps_allocate_nothing_on_the_fixed_and_faer_backends() {
             (
                 "nalgebra-fixed",
                 // The Kalman engines from the very first step (nothing to size on the stack
-                // backend); the UKF once its first update has sized its per-measurement
-                // buffers (5 allocations otherwise).
+                // backend); the unscented filters once their first update has sized their
+                // per-measurement buffers (5 allocations otherwise).
                 count_on(
                     filter.clone(),
                     NalgebraFixed,
                     &case,
                     &gps,
-                    engine == EngineKind::Ukf,
+                    matches!(engine, EngineKind::Ukf | EngineKind::Srukf),
                 ),
             ),
             (

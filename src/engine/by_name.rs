@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::particle::{ParticleConfig, ParticleFilter};
 use super::smoother::{SmoothedEstimate, Smoother};
+use super::srukf::Srukf;
 use super::ukf::{CholeskyRepair, SigmaPoints, Ukf, UkfConfig};
 use super::{
     Ekf, Eskf, Filter, Gate, Innovation, IteratedUpdate, KalmanConfig, NominalPass, ProcessNoise,
@@ -20,7 +21,7 @@ use crate::model::{MeasurementModel, Propagator};
 /// The engines [`Engine`] can be: the value a configuration names.
 ///
 /// Parses from (and serialises to) its lower-case name: `"ekf"`, `"eskf"`, `"ukf"`,
-/// `"iekf"`, `"ieskf"`. The iterated engines are the Kalman engines with
+/// `"iekf"`, `"ieskf"`, `"srukf"`. The iterated engines are the Kalman engines with
 /// [`KalmanConfig::iterated`] on ([`IteratedUpdate::default`] unless the policy sets it).
 ///
 /// ```
@@ -28,7 +29,7 @@ use crate::model::{MeasurementModel, Propagator};
 /// let kind: EngineKind = "eskf".parse().unwrap();
 /// assert_eq!(kind, EngineKind::Eskf);
 /// assert_eq!(kind.name(), "eskf");
-/// assert!("kalman".parse::<EngineKind>().unwrap_err().contains("ekf, eskf, ukf, iekf, ieskf"));
+/// assert!("kalman".parse::<EngineKind>().unwrap_err().contains("ekf, eskf, ukf, iekf, ieskf, srukf"));
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -45,20 +46,24 @@ pub enum EngineKind {
     Iekf,
     /// The iterated error-state EKF: [`Eskf`] with its update iterated in the tangent space.
     Ieskf,
+    /// The square-root UKF ([`Srukf`]): the UKF carrying the Cholesky factor of its
+    /// covariance.
+    Srukf,
 }
 
 impl EngineKind {
     /// Every engine, in the order of their names in [`EngineKind::NAMES`].
-    pub const ALL: [EngineKind; 5] = [
+    pub const ALL: [EngineKind; 6] = [
         EngineKind::Ekf,
         EngineKind::Eskf,
         EngineKind::Ukf,
         EngineKind::Iekf,
         EngineKind::Ieskf,
+        EngineKind::Srukf,
     ];
 
     /// The names a configuration may use, comma-separated (for error messages and help).
-    pub const NAMES: &'static str = "ekf, eskf, ukf, iekf, ieskf";
+    pub const NAMES: &'static str = "ekf, eskf, ukf, iekf, ieskf, srukf";
 
     /// The engine's name, as parsed.
     pub fn name(self) -> &'static str {
@@ -68,14 +73,15 @@ impl EngineKind {
             EngineKind::Ukf => "ukf",
             EngineKind::Iekf => "iekf",
             EngineKind::Ieskf => "ieskf",
+            EngineKind::Srukf => "srukf",
         }
     }
 
-    /// The name of its fixed-interval smoother: "URTS" (unscented RTS) for the UKF, "RTS"
-    /// for the Kalman engines.
+    /// The name of its fixed-interval smoother: "URTS" (unscented RTS) for the UKF and the
+    /// square-root UKF, "RTS" for the Kalman engines.
     pub fn smoother_name(self) -> &'static str {
         match self {
-            EngineKind::Ukf => "URTS",
+            EngineKind::Ukf | EngineKind::Srukf => "URTS",
             _ => "RTS",
         }
     }
@@ -103,7 +109,7 @@ impl std::str::FromStr for EngineKind {
     }
 }
 
-/// Any engine on one model, chosen at run time: the enum of the three, forwarding
+/// Any engine on one model, chosen at run time: the enum of the four, forwarding
 /// [`Filter`] and [`Smoother`] to the one it holds. Build it with [`FilterBuilder`].
 ///
 /// A `match` per call is negligible beside the matrix work of a step; every
@@ -123,6 +129,8 @@ pub enum Engine<P, Sp, const N: usize, const D: usize, const U: usize, B = Nalge
     Eskf(Eskf<P, Sp, N, D, U, B>),
     /// Unscented Kalman filter.
     Ukf(Ukf<P, Sp, N, D, U, B>),
+    /// Square-root unscented Kalman filter.
+    Srukf(Srukf<P, Sp, N, D, U, B>),
 }
 
 /// Calls `$body` with `$f` bound to the engine inside an [`Engine`].
@@ -132,6 +140,7 @@ macro_rules! each_engine {
             Engine::Ekf($f) => $body,
             Engine::Eskf($f) => $body,
             Engine::Ukf($f) => $body,
+            Engine::Srukf($f) => $body,
         }
     };
 }
@@ -150,6 +159,7 @@ where
             Engine::Eskf(f) if f.config().iterated.is_some() => EngineKind::Ieskf,
             Engine::Eskf(_) => EngineKind::Eskf,
             Engine::Ukf(_) => EngineKind::Ukf,
+            Engine::Srukf(_) => EngineKind::Srukf,
         }
     }
 
@@ -159,6 +169,7 @@ where
             Engine::Ekf(f) => Engine::Ekf(f.with_backend(backend)),
             Engine::Eskf(f) => Engine::Eskf(f.with_backend(backend)),
             Engine::Ukf(f) => Engine::Ukf(f.with_backend(backend)),
+            Engine::Srukf(f) => Engine::Srukf(f.with_backend(backend)),
         }
     }
 }
@@ -328,20 +339,21 @@ impl<P, Sp, const N: usize, const D: usize, const U: usize> FilterBuilder<P, Sp,
     }
 
     /// The numerical policy (gate, update form, normalisation, reset, the iterated
-    /// engines' settings) of the Kalman engines and the UKF; the particle filter has its
-    /// own, gate included ([`FilterBuilder::particle_config`]).
+    /// engines' settings) of the Kalman engines and the unscented ones; the particle filter
+    /// has its own, gate included ([`FilterBuilder::particle_config`]).
     pub fn config(mut self, config: KalmanConfig) -> Self {
         self.kalman = config;
         self
     }
 
-    /// The UKF's sigma-point rule.
+    /// The sigma-point rule of the UKF and the square-root UKF.
     pub fn sigma_points(mut self, rule: SigmaPoints) -> Self {
         self.sigma_points = rule;
         self
     }
 
-    /// The UKF's Cholesky repair policy.
+    /// The UKF's Cholesky repair policy (the square-root UKF factors no covariance after
+    /// `P₀` and needs none).
     pub fn repair(mut self, repair: CholeskyRepair) -> Self {
         self.repair = repair;
         self
@@ -468,16 +480,38 @@ where
         )
     }
 
+    /// The policy of the unscented engines: the builder's sigma points, repair and Kalman
+    /// policy, never iterated.
+    fn unscented_config(&self) -> UkfConfig {
+        UkfConfig {
+            sigma_points: self.sigma_points,
+            repair: self.repair,
+            kalman: self.kalman.with_iterated(None),
+        }
+    }
+
     /// The unscented Kalman filter.
     pub fn ukf(&self) -> Result<Ukf<P, Sp, N, D, U>> {
         let (x0, p0, noise) = self.parts()?;
         let p0 = self.tangent_p0(&x0, p0)?;
         let (prop, space) = (self.propagator.clone(), self.space.clone());
-        let mut f = Ukf::new(prop, space, x0, p0, noise, self.t0)?.with_config(UkfConfig {
-            sigma_points: self.sigma_points,
-            repair: self.repair,
-            kalman: self.kalman.with_iterated(None),
-        })?;
+        let mut f =
+            Ukf::new(prop, space, x0, p0, noise, self.t0)?.with_config(self.unscented_config())?;
+        f.record_history(self.record_history);
+        Ok(f)
+    }
+
+    /// The square-root unscented Kalman filter, with the UKF's sigma points and policy.
+    /// Its smoother is the UKF's unscented RTS, on covariances formed from its factors.
+    ///
+    /// Errors: [`FilterError::NotPositiveDefinite`] for a `P₀` that is not positive
+    /// semi-definite (which the UKF would repair), beside the UKF's.
+    pub fn srukf(&self) -> Result<Srukf<P, Sp, N, D, U>> {
+        let (x0, p0, noise) = self.parts()?;
+        let p0 = self.tangent_p0(&x0, p0)?;
+        let (prop, space) = (self.propagator.clone(), self.space.clone());
+        let mut f = Srukf::new(prop, space, x0, p0, noise, self.t0)?
+            .with_config(self.unscented_config())?;
         f.record_history(self.record_history);
         Ok(f)
     }
@@ -523,11 +557,12 @@ where
             EngineKind::Ukf => Engine::Ukf(self.ukf()?),
             EngineKind::Iekf => Engine::Ekf(self.iekf()?),
             EngineKind::Ieskf => Engine::Eskf(self.ieskf()?),
+            EngineKind::Srukf => Engine::Srukf(self.srukf()?),
         })
     }
 
     /// [`FilterBuilder::build`] from an engine's name (`"ekf"`, `"eskf"`, `"ukf"`, `"iekf"`,
-    /// `"ieskf"`).
+    /// `"ieskf"`, `"srukf"`).
     pub fn build_named(&self, name: &str) -> Result<Engine<P, Sp, N, D, U>> {
         let kind = name
             .parse()

@@ -5,11 +5,14 @@
 //! - [`Eskf`]: the error-state (multiplicative) EKF: nominal state propagated by the model,
 //!   covariance `D×D` in the tangent space, corrections injected with `⊞`, covariance reset.
 //! - [`Ukf`]: the unscented filter on the manifold (sigma points mapped with `⊞`).
+//! - [`Srukf`]: the square-root UKF, the same filter carrying the Cholesky factor of its
+//!   covariance (QR and rank-1 updates, never a factorisation after `P₀`).
 //! - The iterated EKF and error-state EKF: the first two with [`KalmanConfig::iterated`],
 //!   whose update runs Gauss–Newton to the MAP estimate ([`IteratedUpdate`]).
 //!
 //! - [`Engine`]: any of them, chosen at run time by an [`EngineKind`] (`"ekf"`, `"eskf"`,
-//!   `"ukf"`, `"iekf"`, `"ieskf"`), built by a [`FilterBuilder`] from one tangent-space `P₀`.
+//!   `"ukf"`, `"iekf"`, `"ieskf"`, `"srukf"`), built by a [`FilterBuilder`] from one
+//!   tangent-space `P₀`.
 //! - [`Smoother`]: each engine's fixed-interval smoother (RTS, unscented RTS), and
 //!   [`FixedLag`], any of them smoothed with a fixed lag while it runs.
 //!
@@ -25,6 +28,7 @@ mod linearize;
 mod nominal;
 mod particle;
 pub(crate) mod smoother;
+mod srukf;
 mod ukf;
 
 pub use by_name::{Engine, EngineKind, FilterBuilder, InitialCovariance};
@@ -34,6 +38,7 @@ pub use kalman::{Ekf, Eskf, Kalman};
 pub use nominal::{Nominal, NominalCost, NominalPass};
 pub use particle::{ParticleConfig, ParticleFilter};
 pub use smoother::{PredictRecord, SmoothedEstimate, Smoother};
+pub use srukf::Srukf;
 pub use ukf::{CholeskyRepair, SigmaPoints, SigmaWeights, Ukf, UkfConfig};
 
 use nalgebra::{SMatrix, SVector};

@@ -252,10 +252,10 @@ pub struct Ukf<P, Sp, const N: usize, const D: usize, const U: usize, B = Nalgeb
 /// seen, kept so that the update allocates nothing after the first one of each size.
 /// Cloning gives an empty scratch.
 #[derive(Default)]
-struct MeasurementScratch(Vec<Box<dyn std::any::Any + Send + Sync>>);
+pub(crate) struct MeasurementScratch(Vec<Box<dyn std::any::Any + Send + Sync>>);
 
 /// The buffers for one measurement size.
-type MeasurementBuffers<const M: usize> = (
+pub(crate) type MeasurementBuffers<const M: usize> = (
     Vec<SVector<f64, M>>,
     Vec<SVector<f64, M>>,
     Vec<SVector<f64, M>>,
@@ -263,7 +263,7 @@ type MeasurementBuffers<const M: usize> = (
 
 impl MeasurementScratch {
     /// The buffers for size `M`, each of length `n`.
-    fn get<const M: usize>(&mut self, n: usize) -> &mut MeasurementBuffers<M> {
+    pub(crate) fn get<const M: usize>(&mut self, n: usize) -> &mut MeasurementBuffers<M> {
         let pos = self
             .0
             .iter()
@@ -309,13 +309,7 @@ where
         noise: ProcessNoise<U, D>,
         t0: f64,
     ) -> Result<Self> {
-        check_finite("initial state", x0.as_slice())?;
-        check_finite("initial covariance", p0.as_slice())?;
-        if !t0.is_finite() {
-            return Err(FilterError::InvalidConfig {
-                what: format!("initial time {t0} is not finite"),
-            });
-        }
+        check_initial(&x0, &p0, t0)?;
         let mut ukf = Self {
             propagator,
             space,
@@ -369,12 +363,7 @@ where
 
     /// The same filter with another policy.
     pub fn with_config(mut self, config: UkfConfig) -> Result<Self> {
-        config.kalman.validate()?;
-        if config.kalman.iterated.is_some() {
-            return Err(FilterError::InvalidConfig {
-                what: "the UKF has no iterated update (`iterated` is for ekf and eskf)".into(),
-            });
-        }
+        check_config(&config)?;
         self.config = config;
         self.set_weights()?;
         Ok(self)
@@ -440,8 +429,8 @@ where
     }
 
     /// Fills `self.points` with sigma points of `(x, P)` and `self.offsets` with the tangent
-    /// offsets they were drawn at (in [`SigmaWeights::first_pair`]'s layout); returns the
-    /// lower Cholesky factor they were drawn from and whether P was repaired.
+    /// offsets they were drawn at ([`place_sigma_points`]); returns the lower Cholesky
+    /// factor they were drawn from and whether P was repaired.
     fn draw(
         &mut self,
         x: &SVector<f64, N>,
@@ -456,56 +445,17 @@ where
             .weights
             .as_ref()
             .expect("weights are set at construction");
-        let (s, k) = (w.scale.sqrt(), w.first_pair());
-        if w.has_center {
-            self.points[0] = *x;
-            self.offsets[0] = SVector::zeros();
-        }
-        let (space, points, offsets) = (&self.space, &mut self.points, &mut self.offsets);
-        vectorized(
-            D * D,
-            #[inline(always)]
-            || {
-                for i in 0..D {
-                    let col: SVector<f64, D> = l.column(i) * s;
-                    points[k + i] = space.plus(x, &col);
-                    points[k + D + i] = space.plus(x, &(-col));
-                    offsets[k + i] = col;
-                    offsets[k + D + i] = -col;
-                }
-            },
-        );
+        place_sigma_points(&self.space, w, x, &l, &mut self.points, &mut self.offsets);
         Ok((l, repaired))
     }
 
-    /// The weighted manifold mean of `self.points` by [`StateSpace::mean_and_deviations`]
-    /// from the first point (the centre, when the set has one; the cubature set has none
-    /// and starts from its first point; the quaternion block starts its rotation from the
-    /// chordal mean), and fills `self.deviations` with `χᵢ ⊟ μ`. The mean is settled to
-    /// 1e-12 of the points' spread in each tangent coordinate: where the iteration stops
-    /// is a discrete choice, and the tolerance is tight enough that a stop one pass
-    /// earlier or later (as round-off on another backend may choose) does not show in the
-    /// estimates.
+    /// [`sigma_mean`] of `self.points`, filling `self.deviations`.
     fn mean_of_points(&mut self) -> SVector<f64, N> {
-        const RELATIVE: f64 = 1e-12;
         let w = self
             .weights
             .as_ref()
             .expect("weights are set at construction");
-        let start = self.points.first().copied().unwrap_or_else(SVector::zeros);
-        let (space, points, deviations) = (&self.space, &self.points, &mut self.deviations);
-        vectorized(
-            N * N,
-            #[inline(always)]
-            || space.mean_and_deviations(points, &w.mean, &start, RELATIVE, deviations),
-        )
-    }
-
-    fn gate_threshold(&self, m: usize) -> Option<f64> {
-        self.config
-            .kalman
-            .gate_probability
-            .map(|p| chi2_quantile(p, m))
+        sigma_mean(&self.space, w, &self.points, &mut self.deviations)
     }
 }
 
@@ -526,17 +476,7 @@ where
         }
         let (x0, p0) = (self.x, self.p);
         let (_, repaired) = self.draw(&x0, &p0)?;
-        let (propagator, t) = (&self.propagator, self.t);
-        let points = &mut self.points;
-        vectorized(
-            N * N,
-            #[inline(always)]
-            || {
-                for point in points.iter_mut() {
-                    *point = propagator.propagate(point, u, t, dt);
-                }
-            },
-        );
+        propagate_points(&self.propagator, &mut self.points, u, self.t, dt);
         let mut x = self.mean_of_points();
         let w = self
             .weights
@@ -551,16 +491,15 @@ where
         } else {
             SMatrix::zeros()
         };
-        let g: SMatrix<f64, D, U> =
-            input_jacobian_in_chart(&self.propagator, &self.space, &x0, u, self.t, dt);
-        let mut q = SMatrix::<f64, D, D>::zeros();
-        let w_now = self.propagator.input_noise_at(&x0, self.t);
-        if let Some(w) = &w_now {
-            check_finite("input noise W(x, t)", w.as_slice())?;
-        }
-        let (noise, space) = (&self.noise, &self.space);
-        process_noise(noise, w_now.as_ref(), space, space, &x0, &g, dt, &mut q);
-        p += q;
+        p += step_noise(
+            &self.propagator,
+            &self.space,
+            &self.noise,
+            &x0,
+            u,
+            self.t,
+            dt,
+        )?;
         p = symmetrize(&p);
         check_no_overflow("predicted state", x.as_slice())?;
         check_no_overflow("predicted covariance", p.as_slice())?;
@@ -606,20 +545,9 @@ where
         // Predicted measurements, averaged through the residual (angle-safe).
         let z_ref = model.measure(&x0);
         check_finite("predicted measurement", z_ref.as_slice())?;
-        let gate = match gate {
-            Gate::Filter => self.gate_threshold(M),
-            Gate::Off => None,
-            Gate::Nis(threshold) => Some(threshold),
-        };
+        let gate = gate_threshold(&self.config.kalman, gate, M);
         let (zs, zdev, linear_misfit) = self.measurements.get::<M>(self.points.len());
-        let mut zbar_offset = SVector::<f64, M>::zeros();
-        for ((pt, wm), zi) in self.points.iter().zip(&w.mean).zip(zs.iter_mut()) {
-            *zi = model.measure(pt);
-            zbar_offset += model.residual(zi, &z_ref) * *wm;
-        }
-        for (dz, zi) in zdev.iter_mut().zip(zs.iter()) {
-            *dz = model.residual(zi, &z_ref) - zbar_offset;
-        }
+        let zbar_offset = measurement_deviations(model, &self.points, &w.mean, &z_ref, zs, zdev);
         // The state deviations χᵢ ⊟ x̄ are the tangent offsets the points were drawn at
         // (exactly so in exact arithmetic, for rotation offsets below π; beyond, ⊟ would
         // wrap them): taken as drawn, not recomputed through ⊟, which would round anew.
@@ -680,12 +608,7 @@ where
             None => self.backend.downdate(&p_bar, &gain, &s),
         };
         if !Sp::EUCLIDEAN && self.config.kalman.reset_covariance {
-            let (_, reset) = jacobian(&SVector::<f64, D>::zeros(), |e| {
-                let moved = self
-                    .space
-                    .plus(&lift::<Dual<D>, N>(&x0), &(lift::<Dual<D>, D>(&dx) + e));
-                self.space.minus(&moved, &lift::<Dual<D>, N>(&x))
-            });
+            let reset = reset_jacobian(&self.space, &x0, &dx, &x);
             p = self.backend.sandwich(&reset, &p);
         }
         p = symmetrize(&p);
@@ -707,6 +630,195 @@ where
     fn covariance(&self) -> SMatrix<f64, D, D> {
         self.p
     }
+}
+
+/// The checks of an unscented filter's start: a finite initial state, covariance and time.
+pub(crate) fn check_initial<const N: usize, const D: usize>(
+    x0: &SVector<f64, N>,
+    p0: &SMatrix<f64, D, D>,
+    t0: f64,
+) -> Result<()> {
+    check_finite("initial state", x0.as_slice())?;
+    check_finite("initial covariance", p0.as_slice())?;
+    if !t0.is_finite() {
+        return Err(FilterError::InvalidConfig {
+            what: format!("initial time {t0} is not finite"),
+        });
+    }
+    Ok(())
+}
+
+/// An unscented filter's policy: the Kalman settings' own checks, and no iterated update
+/// (the sigma points already linearise statistically; Gauss–Newton is the Kalman engines').
+pub(crate) fn check_config(config: &UkfConfig) -> Result<()> {
+    config.kalman.validate()?;
+    if config.kalman.iterated.is_some() {
+        return Err(FilterError::InvalidConfig {
+            what: "the UKF has no iterated update (`iterated` is for ekf and eskf)".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Writes the sigma points `x ⊞ (±√c Lᵢ)` of the lower factor `l` into `points`, and the
+/// tangent offsets they were drawn at into `offsets`, in [`SigmaWeights::first_pair`]'s
+/// layout (the centre first when the set has one).
+pub(crate) fn place_sigma_points<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    w: &SigmaWeights,
+    x: &SVector<f64, N>,
+    l: &SMatrix<f64, D, D>,
+    points: &mut [SVector<f64, N>],
+    offsets: &mut [SVector<f64, D>],
+) where
+    Sp: StateSpace<N, D>,
+{
+    let (s, k) = (w.scale.sqrt(), w.first_pair());
+    if w.has_center {
+        points[0] = *x;
+        offsets[0] = SVector::zeros();
+    }
+    vectorized(
+        D * D,
+        #[inline(always)]
+        || {
+            for i in 0..D {
+                let col: SVector<f64, D> = l.column(i) * s;
+                points[k + i] = space.plus(x, &col);
+                points[k + D + i] = space.plus(x, &(-col));
+                offsets[k + i] = col;
+                offsets[k + D + i] = -col;
+            }
+        },
+    );
+}
+
+/// Each sigma point propagated over `dt` with input `u` held, in place.
+pub(crate) fn propagate_points<P, const N: usize, const U: usize>(
+    propagator: &P,
+    points: &mut [SVector<f64, N>],
+    u: &SVector<f64, U>,
+    t: f64,
+    dt: f64,
+) where
+    P: Propagator<N, U>,
+{
+    vectorized(
+        N * N,
+        #[inline(always)]
+        || {
+            for point in points.iter_mut() {
+                *point = propagator.propagate(point, u, t, dt);
+            }
+        },
+    );
+}
+
+/// The weighted manifold mean of `points` by [`StateSpace::mean_and_deviations`] from the
+/// first point (the centre, when the set has one; the cubature set has none and starts
+/// from its first point; the quaternion block starts its rotation from the chordal mean),
+/// with `deviations` filled with `χᵢ ⊟ μ`. The mean is settled to 1e-12 of the points'
+/// spread in each tangent coordinate: where the iteration stops is a discrete choice, and
+/// the tolerance is tight enough that a stop one pass earlier or later (as round-off on
+/// another backend may choose) does not show in the estimates.
+pub(crate) fn sigma_mean<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    w: &SigmaWeights,
+    points: &[SVector<f64, N>],
+    deviations: &mut [SVector<f64, D>],
+) -> SVector<f64, N>
+where
+    Sp: StateSpace<N, D>,
+{
+    const RELATIVE: f64 = 1e-12;
+    let start = points.first().copied().unwrap_or_else(SVector::zeros);
+    vectorized(
+        N * N,
+        #[inline(always)]
+        || space.mean_and_deviations(points, &w.mean, &start, RELATIVE, deviations),
+    )
+}
+
+/// The process noise `Q` (tangent, `D×D`) of the step from `x0` over `dt` with input `u`:
+/// the input noise through `G = ∂x⁺/∂u` (the model's `W(x, t)` where it has one), plus
+/// the additive and per-step parts ([`ProcessNoise`]).
+///
+/// Errors: [`FilterError::NonFinite`] for a non-finite `W(x, t)`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn step_noise<P, Sp, const N: usize, const D: usize, const U: usize>(
+    propagator: &P,
+    space: &Sp,
+    noise: &ProcessNoise<U, D>,
+    x0: &SVector<f64, N>,
+    u: &SVector<f64, U>,
+    t: f64,
+    dt: f64,
+) -> Result<SMatrix<f64, D, D>>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+{
+    let g: SMatrix<f64, D, U> = input_jacobian_in_chart(propagator, space, x0, u, t, dt);
+    let mut q = SMatrix::<f64, D, D>::zeros();
+    let w_now = propagator.input_noise_at(x0, t);
+    if let Some(w) = &w_now {
+        check_finite("input noise W(x, t)", w.as_slice())?;
+    }
+    process_noise(noise, w_now.as_ref(), space, space, x0, &g, dt, &mut q);
+    Ok(q)
+}
+
+/// The NIS threshold `gate` asks for on a measurement of size `m` (`None`: no gate).
+pub(crate) fn gate_threshold(kalman: &KalmanConfig, gate: Gate, m: usize) -> Option<f64> {
+    match gate {
+        Gate::Filter => kalman.gate_probability.map(|p| chi2_quantile(p, m)),
+        Gate::Off => None,
+        Gate::Nis(threshold) => Some(threshold),
+    }
+}
+
+/// The sigma points' predicted measurements `ẑᵢ` into `zs` and their deviations
+/// `(ẑᵢ ⊟ z_ref) − o` into `zdev`, where `o = Σ wᵢ (ẑᵢ ⊟ z_ref)` is the returned offset of
+/// their mean from `z_ref`: averaged through the residual, so that an angle wrapping
+/// between two points is averaged as an angle.
+pub(crate) fn measurement_deviations<H, const N: usize, const M: usize>(
+    model: &H,
+    points: &[SVector<f64, N>],
+    mean_weights: &[f64],
+    z_ref: &SVector<f64, M>,
+    zs: &mut [SVector<f64, M>],
+    zdev: &mut [SVector<f64, M>],
+) -> SVector<f64, M>
+where
+    H: MeasurementModel<N, M>,
+{
+    let mut zbar_offset = SVector::<f64, M>::zeros();
+    for ((pt, wm), zi) in points.iter().zip(mean_weights).zip(zs.iter_mut()) {
+        *zi = model.measure(pt);
+        zbar_offset += model.residual(zi, z_ref) * *wm;
+    }
+    for (dz, zi) in zdev.iter_mut().zip(zs.iter()) {
+        *dz = model.residual(zi, z_ref) - zbar_offset;
+    }
+    zbar_offset
+}
+
+/// The reset Jacobian `∂[(x0 ⊞ (dx + e)) ⊟ x]/∂e` at `e = 0`: the prior's tangent
+/// coordinates at `x0` carried to the posterior's at `x = x0 ⊞ dx`.
+pub(crate) fn reset_jacobian<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    x0: &SVector<f64, N>,
+    dx: &SVector<f64, D>,
+    x: &SVector<f64, N>,
+) -> SMatrix<f64, D, D>
+where
+    Sp: StateSpace<N, D>,
+{
+    jacobian(&SVector::<f64, D>::zeros(), |e| {
+        let moved = space.plus(&lift::<Dual<D>, N>(x0), &(lift::<Dual<D>, D>(dx) + e));
+        space.minus(&moved, &lift::<Dual<D>, N>(x))
+    })
+    .1
 }
 
 /// The statistically linearised measurement matrix `H = P_xzᵀ P̄⁻¹` of a sigma-point set
