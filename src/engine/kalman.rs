@@ -381,6 +381,7 @@ where
     /// updates. Without a Cholesky factor of `R` (a constraint) the cost is not defined and
     /// the steps are taken whole.
     #[inline(always)]
+    #[allow(clippy::type_complexity)]
     fn iterate<H, const M: usize>(
         &mut self,
         model: &H,
