@@ -169,6 +169,50 @@ fn the_imm_tracks_better_than_either_mode_alone() {
     );
 }
 
+/// Modes of different engines (`Engine` values: the quiet mode an EKF, the manoeuvring
+/// one a square-root UKF) mix as well: the manoeuvre is seen, the probabilities sum to one.
+#[test]
+fn modes_of_different_engines_mix() {
+    let builder = |accel_sigma: f64| {
+        FilterBuilder::new(Continuous::new(CvLine), Euclidean)
+            .initial(Vector2::new(0.0, 10.0), Matrix2::new(1.0, 0.0, 0.0, 1.0))
+            .noise(ProcessNoise::from_inputs(Matrix1::new(
+                accel_sigma * accel_sigma,
+            )))
+    };
+    let mut filter = Imm::new(
+        vec![
+            builder(QUIET).build(fusekit::EngineKind::Ekf).unwrap(),
+            builder(MANOEUVRING)
+                .build(fusekit::EngineKind::Srukf)
+                .unwrap(),
+        ],
+        Euclidean,
+        vec![0.9, 0.1],
+        vec![vec![0.0, 0.05], vec![0.5, 0.0]],
+    )
+    .unwrap();
+    filter.record_probabilities(true);
+    let rms = position_rms(&mut filter, 1);
+    let record = filter.recorded_probabilities();
+    assert!(record
+        .iter()
+        .all(|r| (r.probabilities.iter().sum::<f64>() - 1.0).abs() < 1e-12));
+    let peak = record
+        .iter()
+        .filter(|r| r.t > MANOEUVRE.0 && r.t <= MANOEUVRE.0 + 3.0)
+        .map(|r| r.probabilities[1])
+        .fold(0.0, f64::max);
+    let same_type = position_rms(&mut imm(), 1);
+    assert!(peak > 0.8, "manoeuvring peak {peak}");
+    // The UKF is the Kalman filter on this linear model, so the mixture tracks as the
+    // two-EKF IMM does.
+    assert!(
+        (rms - same_type).abs() < 1e-6 * same_type,
+        "{rms} vs {same_type}"
+    );
+}
+
 /// A gated measurement (every mode rejects it) leaves the IMM as it was; bad settings are
 /// refused.
 #[test]

@@ -12,6 +12,7 @@ use super::srukf::Srukf;
 use super::ukf::{CholeskyRepair, SigmaPoints, Ukf, UkfConfig};
 use super::{
     Ekf, Eskf, Filter, Gate, Innovation, IteratedUpdate, KalmanConfig, NominalPass, ProcessNoise,
+    SetEstimate,
 };
 use crate::backend::{Backend, NalgebraFixed};
 use crate::error::{FilterError, Result};
@@ -212,6 +213,18 @@ where
     #[inline]
     fn covariance(&self) -> SMatrix<f64, D, D> {
         each_engine!(self, f => f.covariance())
+    }
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize, B> SetEstimate<N, D, U>
+    for Engine<P, Sp, N, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    B: Backend,
+{
+    fn set_estimate(&mut self, x: SVector<f64, N>, p: SMatrix<f64, D, D>) -> Result<()> {
+        each_engine!(self, f => f.set_estimate(x, p))
     }
 }
 

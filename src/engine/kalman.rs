@@ -390,7 +390,12 @@ where
         it: IteratedUpdate,
         (h, nu, s): (SMatrix<f64, M, K>, SVector<f64, M>, SMatrix<f64, M, M>),
         first: SVector<f64, K>,
-    ) -> Result<(SVector<f64, K>, SMatrix<f64, M, K>, u32, Option<IterateGain<K, M>>)>
+    ) -> Result<(
+        SVector<f64, K>,
+        SMatrix<f64, M, K>,
+        u32,
+        Option<IterateGain<K, M>>,
+    )>
     where
         H: MeasurementModel<N, M>,
     {

@@ -159,9 +159,8 @@ where
     Ok(true)
 }
 
-/// Checks an engine's start: `x0`, `p0` and `t0` finite, and `p0` positive semi-definite
-/// to round-off (it factors with a jitter of 1e-12 of its largest variance, or of 1).
-pub(crate) fn check_start<const N: usize, const K: usize>(
+/// Checks an engine's start: `x0`, `p0` and `t0` finite.
+pub(crate) fn check_finite_start<const N: usize, const K: usize>(
     x0: &SVector<f64, N>,
     p0: &SMatrix<f64, K, K>,
     t0: f64,
@@ -173,6 +172,17 @@ pub(crate) fn check_start<const N: usize, const K: usize>(
             what: format!("initial time {t0} is not finite"),
         });
     }
+    Ok(())
+}
+
+/// [`check_finite_start`], and `p0` positive semi-definite to round-off (it factors with a
+/// jitter of 1e-12 of its largest variance, or of 1): the Kalman engines' start.
+pub(crate) fn check_start<const N: usize, const K: usize>(
+    x0: &SVector<f64, N>,
+    p0: &SMatrix<f64, K, K>,
+    t0: f64,
+) -> Result<()> {
+    check_finite_start(x0, p0, t0)?;
     let scale = p0.diagonal().amax().max(1.0);
     let jitter = SMatrix::<f64, K, K>::identity() * (1e-12 * scale);
     if (p0 + jitter).cholesky().is_none() {

@@ -160,13 +160,7 @@ where
         config: ParticleConfig,
     ) -> Result<Self> {
         config.validate()?;
-        check_finite("initial state", x0.as_slice())?;
-        check_finite("initial covariance", p0.as_slice())?;
-        if !t0.is_finite() {
-            return Err(FilterError::InvalidConfig {
-                what: format!("initial time {t0} is not finite"),
-            });
-        }
+        super::check_finite_start(&x0, &p0, t0)?;
         let l = root(&p0, "initial covariance")?;
         let n = config.particles;
         let particles = (0..n)

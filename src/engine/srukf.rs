@@ -26,8 +26,8 @@ use serde::{Deserialize, Serialize};
 
 use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
 use super::ukf::{
-    check_config, check_initial, gate_threshold, measurement_deviations, place_sigma_points,
-    propagate_points, reset_jacobian, sigma_mean, step_noise, MeasurementScratch,
+    check_config, gate_threshold, measurement_deviations, place_sigma_points, propagate_points,
+    reset_jacobian, sigma_mean, step_noise, MeasurementScratch,
 };
 use super::{
     CovarianceUpdate, Filter, Gate, Innovation, Normalization, ProcessNoise, SigmaWeights,
@@ -108,17 +108,9 @@ where
         noise: ProcessNoise<U, D>,
         t0: f64,
     ) -> Result<Self> {
-        check_initial(&x0, &p0, t0)?;
+        super::check_finite_start(&x0, &p0, t0)?;
         let mut backend = NalgebraFixed;
-        let sym = symmetrize(&p0);
-        // The backend's Cholesky first: where it succeeds, the factor is the one the UKF
-        // draws its first sigma points from, bit for bit.
-        let s = backend
-            .cholesky_lower(&sym)
-            .or_else(|| psd_square_root(&sym).map(|root| triangularize(&root, &mut Vec::new())))
-            .ok_or(FilterError::NotPositiveDefinite {
-                which: "initial covariance P₀",
-            })?;
+        let s = lower_factor(&mut backend, &p0, "initial covariance P₀")?;
         let mut f = Self {
             propagator,
             space,
@@ -212,6 +204,38 @@ where
         }
         Ok(())
     }
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize, B> super::SetEstimate<N, D, U>
+    for Srukf<P, Sp, N, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    B: Backend,
+{
+    /// The covariance factored as `P₀` is (a semi-definite one carried as is).
+    fn set_estimate(&mut self, x: SVector<f64, N>, p: SMatrix<f64, D, D>) -> Result<()> {
+        check_finite("estimate", x.as_slice())?;
+        check_finite("covariance", p.as_slice())?;
+        self.s = lower_factor(&mut self.backend, &p, "covariance set")?;
+        self.x = x;
+        Ok(())
+    }
+}
+
+/// A lower-triangular factor `S` of `P` (`S Sᵀ = P`): the backend's Cholesky where it
+/// succeeds — the factor the UKF draws its sigma points from, bit for bit — else the
+/// triangularised semi-definite square root; an indefinite `P` is refused.
+fn lower_factor<B: Backend, const D: usize>(
+    backend: &mut B,
+    p: &SMatrix<f64, D, D>,
+    which: &'static str,
+) -> Result<SMatrix<f64, D, D>> {
+    let sym = symmetrize(p);
+    backend
+        .cholesky_lower(&sym)
+        .or_else(|| psd_square_root(&sym).map(|root| triangularize(&root, &mut Vec::new())))
+        .ok_or(FilterError::NotPositiveDefinite { which })
 }
 
 impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Filter<N, D, U>

@@ -309,7 +309,7 @@ where
         noise: ProcessNoise<U, D>,
         t0: f64,
     ) -> Result<Self> {
-        check_initial(&x0, &p0, t0)?;
+        super::check_finite_start(&x0, &p0, t0)?;
         let mut ukf = Self {
             propagator,
             space,
@@ -456,6 +456,22 @@ where
             .as_ref()
             .expect("weights are set at construction");
         sigma_mean(&self.space, w, &self.points, &mut self.deviations)
+    }
+}
+
+impl<P, Sp, const N: usize, const D: usize, const U: usize, B> super::SetEstimate<N, D, U>
+    for Ukf<P, Sp, N, D, U, B>
+where
+    P: Propagator<N, U>,
+    Sp: StateSpace<N, D>,
+    B: Backend,
+{
+    fn set_estimate(&mut self, x: SVector<f64, N>, p: SMatrix<f64, D, D>) -> Result<()> {
+        check_finite("estimate", x.as_slice())?;
+        check_finite("covariance", p.as_slice())?;
+        self.x = x;
+        self.p = symmetrize(&p);
+        Ok(())
     }
 }
 
@@ -630,22 +646,6 @@ where
     fn covariance(&self) -> SMatrix<f64, D, D> {
         self.p
     }
-}
-
-/// The checks of an unscented filter's start: a finite initial state, covariance and time.
-pub(crate) fn check_initial<const N: usize, const D: usize>(
-    x0: &SVector<f64, N>,
-    p0: &SMatrix<f64, D, D>,
-    t0: f64,
-) -> Result<()> {
-    check_finite("initial state", x0.as_slice())?;
-    check_finite("initial covariance", p0.as_slice())?;
-    if !t0.is_finite() {
-        return Err(FilterError::InvalidConfig {
-            what: format!("initial time {t0} is not finite"),
-        });
-    }
-    Ok(())
 }
 
 /// An unscented filter's policy: the Kalman settings' own checks, and no iterated update
