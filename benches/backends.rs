@@ -7,8 +7,8 @@
 //!   update of the EKF, the error-state EKF and the UKF on the 16-state INS of
 //!   `fusekit-models`, per backend;
 //! - `rd08_flight`: a whole RD-08 flight (the default scenario, 100 Hz IMU, 10 Hz GPS)
-//!   filtered by the EKF and by the UKF (and, unrecorded, by the ESKF and the iterated
-//!   EKFs), and smoothed — the error-state RTS (`eskf_rts`, filter and smoother) and the
+//!   filtered by the EKF and by the UKF (and, unrecorded, by the ESKF, the iterated EKFs
+//!   and the square-root UKF), and smoothed — the error-state RTS (`eskf_rts`, filter and smoother) and the
 //!   iterated smoother to convergence (`ieks`) — single-threaded, through the runner
 //!   (`run_flight`) with every estimate recorded (`Recording::Every(1)`) and with the final
 //!   one only (`Recording::Final`: the filtering alone), beside a hand-written loop making
@@ -347,7 +347,12 @@ fn rd08_flight(c: &mut Criterion, ins: &Ins16) {
         });
     }
     // The other engines on the same flight, the filtering alone.
-    for kind in [EngineKind::Eskf, EngineKind::Iekf, EngineKind::Ieskf] {
+    for kind in [
+        EngineKind::Eskf,
+        EngineKind::Iekf,
+        EngineKind::Ieskf,
+        EngineKind::Srukf,
+    ] {
         g.bench_function(
             BenchmarkId::new(format!("{}_unrecorded", kind.name()), &label),
             |b| b.iter(|| flight(kind, Recording::Final)),

@@ -1,15 +1,4 @@
-//! The interacting multiple model (IMM) estimator over any set of engines: one filter per
-//! mode (a model, a noise level, an engine), a Markov chain over the modes, and the
-//! estimate of the mixture (Blom & Bar-Shalom 1988; Bar-Shalom, Li & Kirubarajan 2001,
-//! §11.6).
-//!
-//! Each predict over `Δt` first *mixes*: with the mode transition probabilities
-//! `Π = exp(Λ Δt)` of the switching rates `Λ`, the predicted mode probabilities are
-//! `c_j = Σᵢ π_ij μᵢ` and mode `j` restarts from the mixture of every mode's estimate with
-//! weights `μ_{i|j} = π_ij μᵢ / c_j` (a manifold mean, the spread of the means added to
-//! the covariance); then every mode predicts. Each update runs every mode's update and
-//! weighs the modes by their innovations' likelihoods `N(ν_j; 0, S_j)`. Mixing at every
-//! predict from rates makes the result independent of how a run splits its steps.
+//! The interacting multiple model (IMM) estimator ([`Imm`]).
 
 use nalgebra::{DMatrix, SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -38,7 +27,20 @@ pub struct ModeProbabilities {
     pub probabilities: Vec<f64>,
 }
 
-/// The IMM estimator over the modes `F` (see the [module docs](self)) on state space `Sp`.
+/// The interacting multiple model (IMM) estimator over any set of engines: one filter per
+/// mode (a model, a noise level, an engine), a Markov chain over the modes, and the
+/// estimate of the mixture (Blom & Bar-Shalom 1988; Bar-Shalom, Li & Kirubarajan 2001,
+/// §11.6).
+///
+/// Each predict over `Δt` first *mixes*: with the mode transition probabilities
+/// `Π = exp(Λ Δt)` of the switching rates `Λ`, the predicted mode probabilities are
+/// `c_j = Σᵢ π_ij μᵢ` and mode `j` restarts from the mixture of every mode's estimate with
+/// weights `μ_{i|j} = π_ij μᵢ / c_j` (a manifold mean, the spread of the means added to
+/// the covariance); then every mode predicts. Each update runs every mode's update and
+/// weighs the modes by their innovations' likelihoods `N(ν_j; 0, S_j)`. Mixing at every
+/// predict from rates makes the result independent of how a run splits its steps.
+///
+/// `F` is the modes' engine type, `Sp` the state space.
 #[derive(Debug, Clone)]
 pub struct Imm<F, Sp> {
     modes: Vec<F>,

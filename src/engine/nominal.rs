@@ -1,21 +1,5 @@
-//! The Kalman filter of one Gauss–Newton step of the iterated smoother
-//! ([`crate::run::iterated_smooth`]): the run linearised about a *nominal* trajectory.
-//!
-//! The smoother's unknowns are the initial state `x₀` and the process noise of every step
-//! — the input noise `w` (`u + w` drives the model) and the additive tangent noise `e`
-//! (`x⁺ = f(x, u + w) ⊞ e`). A nominal is one value of them; simulating it gives the
-//! nominal trajectory `x̄`, feasible by construction, and its MAP cost
-//!
-//! `J = ‖x̄₀ ⊟ x̂₀‖²_{P₀⁻¹} + Σ ‖w̄ⱼ‖²_{Wⱼ⁻¹} + Σ ‖ēⱼ‖²_{Qₑⱼ⁻¹} + Σ ‖zᵢ ⊟ h(x̄ᵢ)‖²_{Rᵢ⁻¹}`.
-//!
-//! Linearised about `x̄` (`x = x̄ ⊞ δ`), the problem in `δ` is linear-Gaussian,
-//! `δⱼ₊₁ = Φⱼ δⱼ + Gⱼ δw + δe`, `zᵢ ⊟ h(x̄ᵢ) = Hᵢ δᵢ + v`, with the noise about the
-//! nominal's, `δw ~ N(−w̄ⱼ, Wⱼ)`, `δe ~ N(−ēⱼ, Qₑⱼ)`, and the prior of `δ₀` from `x̂₀`, `P₀`: a Kalman filter in `δ` followed by the RTS smoother and the disturbance
-//! smoother solves it exactly — the Gauss–Newton step (Bell 1994, "The iterated Kalman
-//! smoother as a Gauss–Newton method"). Parametrising by the noise rather than by the
-//! states keeps every iterate on the dynamics (single shooting), so a process noise that
-//! reaches only part of the state (an INS's input noise, constant biases) needs no
-//! inverse of a singular `Q`.
+//! The Kalman filter about a nominal trajectory ([`NominalPass`]): one Gauss–Newton
+//! step of the iterated smoother.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -57,7 +41,7 @@ impl<const N: usize, const D: usize, const U: usize> Nominal<N, D, U> {
     }
 }
 
-/// The parts of the nominal cost `J` (see the [module docs](self)).
+/// The parts of the nominal cost `J` (see [`NominalPass`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct NominalCost {
     /// `‖x̄₀ ⊟ x̂₀‖²_{P₀⁻¹}`.
@@ -87,9 +71,27 @@ pub(crate) struct NominalStep<const N: usize, const D: usize, const U: usize> {
     pub w: SMatrix<f64, U, U>,
 }
 
-/// The Kalman filter in `δ = x ⊟ x̄` about a [`Nominal`]'s trajectory (see the
-/// [module docs](self)); [`crate::run::iterated_smooth`] drives it through a run once per
-/// Gauss–Newton step. As a [`Filter`] it reports `x̄ ⊞ δ` and the covariance of `δ`.
+/// The Kalman filter of one Gauss–Newton step of the iterated smoother
+/// ([`crate::run::iterated_smooth`]): the run linearised about a *nominal* trajectory.
+///
+/// The smoother's unknowns are the initial state `x₀` and the process noise of every step
+/// — the input noise `w` (`u + w` drives the model) and the additive tangent noise `e`
+/// (`x⁺ = f(x, u + w) ⊞ e`). A nominal is one value of them; simulating it gives the
+/// nominal trajectory `x̄`, feasible by construction, and its MAP cost
+///
+/// `J = ‖x̄₀ ⊟ x̂₀‖²_{P₀⁻¹} + Σ ‖w̄ⱼ‖²_{Wⱼ⁻¹} + Σ ‖ēⱼ‖²_{Qₑⱼ⁻¹} + Σ ‖zᵢ ⊟ h(x̄ᵢ)‖²_{Rᵢ⁻¹}`.
+///
+/// Linearised about `x̄` (`x = x̄ ⊞ δ`), the problem in `δ` is linear-Gaussian,
+/// `δⱼ₊₁ = Φⱼ δⱼ + Gⱼ δw + δe`, `zᵢ ⊟ h(x̄ᵢ) = Hᵢ δᵢ + v`, with the noise about the
+/// nominal's, `δw ~ N(−w̄ⱼ, Wⱼ)`, `δe ~ N(−ēⱼ, Qₑⱼ)`, and the prior of `δ₀` from `x̂₀`, `P₀`: a Kalman filter in `δ` followed by the RTS smoother and the disturbance
+/// smoother solves it exactly — the Gauss–Newton step (Bell 1994, "The iterated Kalman
+/// smoother as a Gauss–Newton method"). Parametrising by the noise rather than by the
+/// states keeps every iterate on the dynamics (single shooting), so a process noise that
+/// reaches only part of the state (an INS's input noise, constant biases) needs no
+/// inverse of a singular `Q`.
+///
+/// As a [`Filter`] it reports `x̄ ⊞ δ` and the covariance of `δ`;
+/// [`crate::run::iterated_smooth`] drives it through a run once per Gauss–Newton step.
 ///
 /// Measurements are gated (the policy's or the stream's gate, on the filter's innovation)
 /// in the first pass only; every later pass fuses exactly the measurements the first one
