@@ -16,19 +16,16 @@
 use std::time::Instant;
 
 use clap::Parser;
-use fusekit::run::{
-    iterated_smooth, on_grid, IteratedSmoothing, Recording, RunConfig, Stop, Stream,
-};
+use fusekit::run::{IteratedSmoothing, Recording};
 use fusekit::{Continuous, FilterBuilder, Transition};
 use fusekit_models::ins::{Ins, InsSpace, NE, NU, NX};
-use fusekit_models::rd08::flight::{gps_vector, GPS_STREAM};
-use fusekit_models::rd08::imu::imu_inputs;
 use fusekit_models::rd08::metrics::{run_metrics, RunMetrics};
-use fusekit_models::rd08::{run_flight, FilterRun, Rd08Case, Scenario};
+use fusekit_models::rd08::{
+    iterated_flight, iterated_flight_from, run_flight, FilterRun, Rd08Case, Scenario,
+};
 use fusekit_models::rocket::Rocket;
 
 type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
-type Builder = FilterBuilder<Continuous<Ins>, InsSpace, NX, NE, NU>;
 
 #[derive(Parser, Debug)]
 #[command(about)]
@@ -119,8 +116,10 @@ fn run(args: Args) -> Result<()> {
         sums[1].add(&score(&rts), rts_time);
 
         let mut line = format!("seed {seed:3}:");
-        let mut iterated = vec![smooth_iterated(
-            &builder, &scenario, &case, &settings, &filtered,
+        let data = scenario.flight_data(&case, true)?;
+        let grid = &filtered.estimates;
+        let mut iterated = vec![iterated_flight(
+            &scenario, &settings, &grid[0], &data, grid,
         )?];
         if args.exact {
             let exact = FilterBuilder::new(
@@ -133,12 +132,15 @@ fn run(args: Args) -> Result<()> {
             .initial_ambient(x0, scenario.p0_ambient())
             .noise(scenario.process_noise())
             .at(t0)
-            .config(scenario.kalman_config());
-            iterated.push(smooth_iterated(
-                &exact, &scenario, &case, &settings, &filtered,
+            .config(scenario.kalman_config())
+            .nominal_pass()?;
+            iterated.push(iterated_flight_from(
+                &scenario, &settings, exact, &data, grid,
             )?);
         }
-        for (k, (run, iterations, stop, time_s)) in iterated.into_iter().enumerate() {
+        for (k, run) in iterated.into_iter().enumerate() {
+            let report = run.iterated.ok_or("no Gauss–Newton report")?;
+            let (iterations, stop, time_s) = (report.iterations, report.stop, run.wall_time_s);
             let m = score(&run);
             sums[2 + k].add(&m, time_s);
             sums[2 + k].iterations += iterations;
@@ -197,37 +199,4 @@ fn fly(
         Recording::Every(1),
         &mut (),
     )?)
-}
-
-/// The iterated smoother from `builder`'s prior over the case, on the filter run's grid:
-/// the run, its Gauss–Newton steps, why it stopped and its wall time.
-fn smooth_iterated(
-    builder: &Builder,
-    scenario: &Scenario,
-    case: &Rd08Case,
-    settings: &IteratedSmoothing,
-    grid: &FilterRun,
-) -> Result<(FilterRun, usize, Stop, f64)> {
-    let (imu, fixes) = (&case.log.imu, &case.log.gps);
-    let started = Instant::now();
-    let mut pass = builder.nominal_pass()?;
-    let inputs = imu_inputs(imu)?;
-    let mut gps = Stream::new(
-        GPS_STREAM,
-        scenario.gps_model(),
-        fixes.iter().map(|f| f.t).collect(),
-        fixes.iter().map(gps_vector).collect(),
-    )?;
-    let end = imu.last().map(|s| s.t);
-    let config = RunConfig::default()
-        .with_until(end)
-        .with_time_tolerance(1e-9);
-    let out = iterated_smooth(&mut pass, &inputs, &mut [&mut gps], &config, settings)?;
-    let time_s = started.elapsed().as_secs_f64();
-    let estimates = on_grid(&out.estimates, &grid.estimates, 1e-9)?;
-    let run = FilterRun {
-        estimates,
-        ..FilterRun::default()
-    };
-    Ok((run, out.costs.len() - 1, out.stop, time_s))
 }

@@ -5,14 +5,15 @@
 
 use std::time::Instant;
 
+use fusekit::engine::NominalPass;
 use fusekit::run::{
     iterated_smooth, on_grid, run, smooth, IteratedSmoothing, MeasurementSource, Recording,
     RunConfig, RunError, RunObserver, Stream, Timing,
 };
-use fusekit::{EngineKind, Filter, Smoother};
+use fusekit::{Continuous, EngineKind, Filter, Smoother};
 use nalgebra::SVector;
 
-use crate::ins::{Gps, NE, NU, NX, NZ};
+use crate::ins::{Gps, Ins, InsSpace, NE, NU, NX, NZ};
 use crate::rd08::case::{CaseError, Rd08Case};
 use crate::rd08::config::{InsEngine, Scenario};
 use crate::rd08::imu::{imu_inputs, last_imu_time};
@@ -235,15 +236,28 @@ pub fn iterated_flight(
     data: &FlightData,
     grid: &[Estimate],
 ) -> Result<FilterRun, CaseError> {
-    let fixes = data.gps.unwrap_or(&[]);
-    check_fix_times(fixes)?;
-    let first = first_flight_fix(scenario, fixes, prior.t);
-    let fixes = &fixes[first..];
-    let started = Instant::now();
-    let mut pass = scenario
+    let pass = scenario
         .builder(prior.x, prior.t)
         .initial(prior.x, prior.p)
         .nominal_pass()?;
+    iterated_flight_from(scenario, settings, pass, data, grid)
+}
+
+/// [`iterated_flight`] from a pass built elsewhere (its prior at its time; another
+/// transition's Jacobians, say), with `scenario`'s GPS model and gate.
+pub fn iterated_flight_from(
+    scenario: &Scenario,
+    settings: &IteratedSmoothing,
+    mut pass: NominalPass<Continuous<Ins>, InsSpace, NX, NE, NU>,
+    data: &FlightData,
+    grid: &[Estimate],
+) -> Result<FilterRun, CaseError> {
+    let from = pass.time();
+    let fixes = data.gps.unwrap_or(&[]);
+    check_fix_times(fixes)?;
+    let first = first_flight_fix(scenario, fixes, from);
+    let fixes = &fixes[first..];
+    let started = Instant::now();
     let inputs = imu_inputs(data.imu).map_err(RunError::<NX, NE>::from)?;
     let mut gps = Stream::new(
         GPS_STREAM,
@@ -254,7 +268,7 @@ pub fn iterated_flight(
     .map_err(RunError::<NX, NE>::from)?;
     let config = RunConfig::default()
         .with_until(Some(
-            last_imu_time(data.imu, data.end, TIME_TOLERANCE).unwrap_or(prior.t),
+            last_imu_time(data.imu, data.end, TIME_TOLERANCE).unwrap_or(from),
         ))
         .with_time_tolerance(TIME_TOLERANCE);
     let out = iterated_smooth(&mut pass, &inputs, &mut [&mut gps], &config, settings)
