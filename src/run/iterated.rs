@@ -148,7 +148,6 @@ where
         stop: Stop::MaxIterations,
     };
     let mut residuals = Vec::new();
-    let mut iterations = 0;
     loop {
         let (records, nominal_steps) = pass.history();
         let (d_start, step) = mean_smoother(records, pass.last(), &mut residuals)
@@ -158,7 +157,8 @@ where
             out.stop = Stop::Converged;
             break;
         }
-        if iterations == settings.max_iterations {
+        // One cost per iterate: the steps taken are all but the first.
+        if out.costs.len() - 1 == settings.max_iterations as usize {
             break;
         }
         // The Gauss–Newton step in the unknowns: δ₀, and the disturbance smoother's
@@ -215,7 +215,6 @@ where
             break;
         }
         out.costs.push(cost);
-        iterations += 1;
     }
     // The final iterate's trajectory, with the covariance of the linear smoother about it.
     let (records, nominal_steps) = pass.history();
