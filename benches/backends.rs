@@ -190,6 +190,12 @@ fn ins_engines<B: Backend>(c: &mut Criterion, ins: &Ins16, backend: B) {
             Engine::Eskf(f) => step(c, kind.name(), B::NAME, &f, &u, &z, &gps),
             Engine::Ukf(f) => step(c, kind.name(), B::NAME, &f, &u, &z, &gps),
             Engine::Srukf(f) => step(c, kind.name(), B::NAME, &f, &u, &z, &gps),
+            // No covariance algebra, so no backend: timed once, under its particle count.
+            Engine::Particle(f) if B::NAME == NalgebraFixed::NAME => {
+                let particles = format!("{}_particles", f.config().particles);
+                step(c, kind.name(), &particles, &f, &u, &z, &gps)
+            }
+            Engine::Particle(_) => {}
         }
     }
 }

@@ -7,11 +7,13 @@
 //! of `models/src/ahrs.rs`, before the evaluation and the truth simulation — is about a
 //! hundred lines of code.
 //!
-//! One case first: the EKF, the error-state EKF, the UKF and the two iterated EKFs, built by one
-//! `FilterBuilder` from one tangent `P₀` (5° attitude, 0.57°/s bias; the start drawn from
-//! `N(x₀, P₀)` with the run's seed), each run through `fusekit::run::run` and smoothed
-//! (RTS / URTS). Then a seeded Monte Carlo of `--runs` cases (run `i` on seed `--seed + i`)
-//! judges every engine and smoother:
+//! One case first: every engine by name — the EKF, the error-state EKF, the UKF, the two
+//! iterated EKFs, the square-root UKF and the particle filter (1 000 particles,
+//! regularised) — built by one `FilterBuilder` from one tangent `P₀` (5° attitude,
+//! 0.57°/s bias; the start drawn from `N(x₀, P₀)` with the run's seed), each run through
+//! `fusekit::run::run` and smoothed (RTS / URTS; the particle filter has no smoother). Then
+//! a seeded Monte Carlo of `--runs` cases (run `i` on seed `--seed + i`) judges every
+//! Gaussian engine and smoother (the particle filter too with `--campaign-pf`):
 //! - RMS attitude and bias errors over runs and time ("all": the convergence from the
 //!   start included) and over runs at the last step ("end");
 //! - ANEES (6 dof): the time average of each step's mean over the runs, with the two-sided
@@ -51,6 +53,10 @@ struct Args {
     /// Record every k-th gyro step in the campaign (the statistics' grid).
     #[arg(long, default_value_t = 10)]
     every: usize,
+    /// Also run the particle filter in the campaign (it is in the single case always; a
+    /// run of it costs ≈ 15× the six Gaussian engines and their smoothers together).
+    #[arg(long)]
+    campaign_pf: bool,
 }
 
 /// One row's share of one run: an engine's filter or its smoother, scored on the record's
@@ -61,8 +67,13 @@ struct Scored {
     nis: Option<[Vec<f64>; 2]>,
 }
 
-/// Runs every engine and its smoother on `case`: two rows per engine, engine by engine.
-fn fly_all(case: &mut Case, recording: Recording) -> Result<Vec<Scored>, String> {
+/// Runs `engines` and their smoothers on `case`: a row per engine and one per smoother,
+/// engine by engine (the particle filter has no smoother).
+fn fly_all(
+    case: &mut Case,
+    engines: &[EngineKind],
+    recording: Recording,
+) -> Result<Vec<Scored>, String> {
     let config = RunConfig::default().with_recording(recording);
     let score = |estimates: &[Estimate<N, D>], case: &Case| {
         evaluate(
@@ -73,16 +84,14 @@ fn fly_all(case: &mut Case, recording: Recording) -> Result<Vec<Scored>, String>
         )
         .map_err(|e| e.to_string())
     };
-    let mut rows = Vec::with_capacity(2 * EngineKind::ALL.len());
-    for kind in EngineKind::ALL {
+    let mut rows = Vec::with_capacity(2 * engines.len());
+    for &kind in engines {
         let mut filter = case
             .builder()
             .smoothing(true)
             .build(kind)
             .map_err(|e| e.to_string())?;
         let record = case.fly(&mut filter, &config).map_err(|e| e.to_string())?;
-        let smoothed = run::smooth(&filter, &record.estimates, config.time_tolerance)
-            .map_err(|e| format!("{kind} smoother: {e}"))?;
         let nis = [
             record.streams[0].accepted_nis(),
             record.streams[1].accepted_nis(),
@@ -91,21 +100,25 @@ fn fly_all(case: &mut Case, recording: Recording) -> Result<Vec<Scored>, String>
             evaluation: score(&record.estimates, case)?,
             nis: Some(nis),
         });
-        rows.push(Scored {
-            evaluation: score(&smoothed, case)?,
-            nis: None,
-        });
+        if kind.has_smoother() {
+            let smoothed = run::smooth(&filter, &record.estimates, config.time_tolerance)
+                .map_err(|e| format!("{kind} smoother: {e}"))?;
+            rows.push(Scored {
+                evaluation: score(&smoothed, case)?,
+                nis: None,
+            });
+        }
     }
     Ok(rows)
 }
 
 /// Row labels, in `fly_all`'s order.
-fn labels() -> Vec<String> {
-    EngineKind::ALL
+fn labels(engines: &[EngineKind]) -> Vec<String> {
+    engines
         .iter()
         .flat_map(|k| {
             let name = k.name().to_uppercase();
-            [name.clone(), format!("{name} + {}", k.smoother_name())]
+            std::iter::once(name.clone()).chain(k.smoother_name().map(|s| format!("{name} + {s}")))
         })
         .collect()
 }
@@ -152,8 +165,8 @@ fn single_case(ahrs: &Ahrs, seed: u64) -> Result<(), String> {
         case.accelerometer.len(),
         case.magnetometer.len()
     );
-    let rows = fly_all(&mut case, Recording::Every(1))?;
-    let cells: Vec<Vec<String>> = labels()
+    let rows = fly_all(&mut case, &EngineKind::ALL, Recording::Every(1))?;
+    let cells: Vec<Vec<String>> = labels(&EngineKind::ALL)
         .into_iter()
         .zip(&rows)
         .map(|(label, r)| {
@@ -193,9 +206,14 @@ fn campaign(ahrs: &Ahrs, args: &Args) -> Result<(), String> {
         .with_seed(args.seed)
         .with_progress(true);
     let recording = Recording::Every(args.every.max(1));
+    let engines: &[EngineKind] = if args.campaign_pf {
+        &EngineKind::ALL
+    } else {
+        &EngineKind::GAUSSIAN
+    };
     let campaign = mc.run(|run| {
         let mut case = ahrs.case(run.seed).map_err(|e| e.to_string())?;
-        fly_all(&mut case, recording)
+        fly_all(&mut case, engines, recording)
     });
     for (run, why) in campaign.failures() {
         println!("run {} (seed {}) failed: {why}", run.index, run.seed);
@@ -213,9 +231,12 @@ fn campaign(ahrs: &Ahrs, args: &Args) -> Result<(), String> {
         campaign.threads,
         1000.0 * recording_period(ahrs, args)
     );
+    if !args.campaign_pf {
+        println!("(the particle filter is left out of the campaign; --campaign-pf adds it)");
+    }
     let reduce = |e: fusekit::montecarlo::ReduceError| e.to_string();
     let mut cells = Vec::new();
-    for (row, label) in labels().into_iter().enumerate() {
+    for (row, label) in labels(engines).into_iter().enumerate() {
         let evals: Vec<&Evaluation<D>> = runs.iter().map(|r| &r[row].evaluation).collect();
         let nees: Vec<&[f64]> = evals.iter().map(|e| e.nees.as_slice()).collect();
         let anees = Anees::new(&nees, D, DEFAULT_CONFIDENCE).map_err(reduce)?;

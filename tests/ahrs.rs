@@ -109,7 +109,7 @@ fn engines_by_name_agree_on_one_case() {
     let mut case = case(5.0, 3);
     let builder = case.builder();
     let mut finals = Vec::new();
-    for kind in EngineKind::ALL {
+    for kind in EngineKind::GAUSSIAN {
         let mut filter = builder.build_named(kind.name()).unwrap();
         assert_eq!(filter.kind(), kind);
         let record = case.fly(&mut filter, &RunConfig::default()).unwrap();
@@ -162,7 +162,7 @@ fn fly_engines(case: &mut Case) -> Result<Vec<EngineRun>, String> {
     let config = RunConfig::default().with_recording(Recording::Every(10));
     let space = AhrsSpace::default();
     let builder = case.builder().smoothing(true);
-    EngineKind::ALL
+    EngineKind::GAUSSIAN
         .iter()
         .map(|&kind| {
             let mut filter = builder.build(kind).map_err(|e| e.to_string())?;
@@ -213,7 +213,7 @@ fn small_monte_carlo_is_consistent_and_smoothing_improves_every_engine() {
         fly_engines(&mut case)
     });
     let runs = campaign.into_outputs().expect("every run succeeds");
-    for (e, kind) in EngineKind::ALL.iter().enumerate() {
+    for (e, kind) in EngineKind::GAUSSIAN.iter().enumerate() {
         let filtered: Vec<&Evaluation<D>> = runs.iter().map(|r| &r[e].filtered).collect();
         let smoothed: Vec<&Evaluation<D>> = runs.iter().map(|r| &r[e].smoothed).collect();
         let nees: Vec<&[f64]> = filtered.iter().map(|v| v.nees.as_slice()).collect();
@@ -339,7 +339,7 @@ fn manifold_smoothers_end_at_the_filter_and_never_lose_information() {
     let mut case = case(4.0, 11);
     let builder = case.builder().smoothing(true);
     let config = RunConfig::default();
-    for kind in EngineKind::ALL {
+    for kind in EngineKind::GAUSSIAN {
         let mut filter = builder.build(kind).unwrap();
         let record = case.fly(&mut filter, &config).unwrap();
         let smoothed = run::smooth(&filter, &record.estimates, config.time_tolerance).unwrap();

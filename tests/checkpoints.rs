@@ -92,7 +92,7 @@ fn checkpoints_are_exact_on<B: Backend>() {
             && !fixes(case, cuts[1], cuts[2]).is_empty(),
         "checkpoint 1 follows a fix, and fixes fall after it"
     );
-    for engine in EngineKind::ALL {
+    for engine in EngineKind::GAUSSIAN {
         let s = scenario().with_engine(engine);
         let fresh = || -> InsEngine<B> {
             s.build_filter_at(s.initial_estimate(&case.truth[0]), imu[0].t)

@@ -102,7 +102,7 @@ fn every_config_combination_round_trips() {
 
 /// A scenario written by `toml::to_string` is read back by `Scenario::from_toml_str` (the
 /// path every command's `--config` takes), with each Q variant and sigma-point rule, with
-/// and without the iterated smoother.
+/// and without the iterated smoother, with the particle filter and its settings.
 #[test]
 fn scenarios_round_trip_through_their_reader() {
     let iterated = [
@@ -114,10 +114,22 @@ fn scenarios_round_trip_through_their_reader() {
         .zip(iterated)
     {
         for sigma in sigma_points() {
-            let scenario = Scenario::default()
+            let mut scenario = Scenario::default()
                 .with_q_variant(q_variant)
                 .with_sigma_points(sigma)
-                .with_iterated_smoother(iterated);
+                .with_iterated_smoother(iterated)
+                .with_fixed_lag_s(iterated.map(|_| 1.5));
+            if iterated.is_some() {
+                scenario = scenario
+                    .with_engine(fusekit::EngineKind::Particle)
+                    .with_particle(
+                        fusekit::engine::ParticleConfig::default()
+                            .with_particles(200)
+                            .with_seed(7)
+                            .with_regularization(Some(0.8))
+                            .with_gate_probability(Some(0.999)),
+                    );
+            }
             let text = toml::to_string(&scenario).unwrap();
             assert_eq!(Scenario::from_toml_str(&text).unwrap(), scenario, "{text}");
         }

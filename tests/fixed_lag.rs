@@ -130,3 +130,58 @@ fn a_checkpoint_resumes_to_the_bit_and_a_bad_lag_is_refused() {
         .unwrap_err();
     assert!(e.to_string().contains("fixed lag"), "{e}");
 }
+
+/// [`FixedLagRecorder`] keeps the lagged estimate at every step: at each `τ` the
+/// fixed-interval smoother's estimate given every measurement up to `τ + lag` (a run
+/// smoothed just before its first fix after `τ + lag`), bit for bit — through an outage of
+/// ten lags too, where the window is trimmed with no measurement to trigger it — and over
+/// the run's last lag the whole run's smoothed estimates.
+#[test]
+fn the_recorder_keeps_at_every_step_the_estimate_given_a_lag_of_measurements() {
+    use fusekit::engine::FixedLagRecorder;
+    for kind in [EngineKind::Ekf, EngineKind::Eskf, EngineKind::Ukf] {
+        let mut full = builder().smoothing(true).build(kind).unwrap();
+        let mut recorder =
+            FixedLagRecorder::new(FixedLag::new(builder().build(kind).unwrap(), LAG).unwrap());
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut noise = || -> f64 { StandardNormal.sample(&mut rng) };
+        // The full run smoothed just before each fix: what is known before it.
+        let mut before_fix: Vec<(f64, Vec<fusekit::SmoothedEstimate<2, 2>>)> = Vec::new();
+        let mut taken = Vec::new();
+        // A fix at the start, before any step.
+        let z = Vector1::new(0.3 * noise());
+        full.update(&POSITION, &z).unwrap();
+        recorder.update(&POSITION, &z).unwrap();
+        for k in 1..=300 {
+            let u = Vector1::new(0.2 * noise());
+            full.predict(&u, DT).unwrap();
+            recorder.predict(&u, DT).unwrap();
+            // Fixes at every other step, none from step 100 to 200 (5 s, ten lags).
+            if k % 2 == 0 && !(100..200).contains(&k) {
+                before_fix.push((full.time(), full.smooth().unwrap()));
+                let z = Vector1::new(k as f64 * DT + 0.3 * noise());
+                full.update(&POSITION, &z).unwrap();
+                recorder.update(&POSITION, &z).unwrap();
+            }
+            if k == 150 {
+                taken = recorder.take();
+            }
+        }
+        let whole = full.smooth().unwrap();
+        let mut lagged = taken;
+        lagged.extend(recorder.finish().unwrap());
+        // Every step once, in order, from the start.
+        assert_eq!(lagged.len(), 301, "{kind}");
+        for (i, e) in lagged.iter().enumerate() {
+            assert!((e.t - i as f64 * DT).abs() < 1e-9, "{kind}: {} at {i}", e.t);
+        }
+        for e in &lagged {
+            let known = before_fix
+                .iter()
+                .find(|(t, _)| *t > e.t + LAG + 1e-9)
+                .map_or(&whole, |(_, smoothed)| smoothed);
+            let reference = known.iter().find(|r| r.t == e.t).unwrap();
+            assert_eq!(bits(reference), bits(e), "{kind} at t = {}", e.t);
+        }
+    }
+}

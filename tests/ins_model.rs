@@ -238,7 +238,9 @@ fn every_engine_refuses_an_input_outside_the_ins_domain() {
     let gyro = |w: f64| SVector::<f64, NU>::from_column_slice(&[w, 0.0, 0.0, 0.0, 0.0, -9.8]);
     let accel = |f: f64| SVector::<f64, NU>::from_column_slice(&[0.0, 0.0, 0.0, f, 0.0, 0.0]);
     for kind in EngineKind::ALL {
-        let scenario = Scenario::default().with_engine(kind);
+        let scenario = Scenario::default()
+            .with_engine(kind)
+            .with_particle(fusekit::engine::ParticleConfig::default().with_particles(64));
         let mut filter = scenario.build_filter_at(x0, 0.0).unwrap();
         // Just inside the domain: accepted.
         filter

@@ -97,6 +97,7 @@ fn count_on<B: Backend>(
         Engine::Eskf(f) => count(f.with_backend(backend), case, gps, warm),
         Engine::Ukf(f) => count(f.with_backend(backend), case, gps, warm),
         Engine::Srukf(f) => count(f.with_backend(backend), case, gps, warm),
+        Engine::Particle(_) => unreachable!("the particle filter's steps allocate its cloud"),
     }
 }
 
@@ -129,7 +130,7 @@ fn filter_steps_allocate_nothing_on_the_fixed_and_faer_backends() {
             >= 5
     );
 
-    for engine in EngineKind::ALL {
+    for engine in EngineKind::GAUSSIAN {
         let filter = scenario
             .clone()
             .with_engine(engine)

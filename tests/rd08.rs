@@ -268,3 +268,102 @@ fn an_unrecorded_run_filters_exactly_like_a_recorded_one() {
         assert!(recorded.wall_time_s > 0.0);
     }
 }
+
+/// The particle filter is one more engine by name in the comparison: its row sits between
+/// the others with the same grid and scoring, a smoother asked for is reported missing
+/// rather than left out unsaid, and its particles follow the run's seed (reproducible, and
+/// another run of a campaign draws others).
+#[test]
+fn the_particle_filter_runs_by_name_in_the_comparison() {
+    use fusekit::engine::ParticleConfig;
+    use fusekit::EngineKind;
+    let case = case(3.0);
+    let scenario = Scenario::default()
+        .with_duration_s(3.0)
+        .with_smoother(true)
+        .with_particle(ParticleConfig::default().with_particles(200));
+    let engines = [EngineKind::Eskf, EngineKind::Particle];
+    let runs = scenario.compare(case, &engines, &mut ()).unwrap();
+    let labels: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
+    assert_eq!(
+        labels,
+        ["ESKF + GPS", "ESKF + GPS + RTS", "PF + GPS", "INS only"]
+    );
+    let pf = &runs[2];
+    assert_eq!(pf.run.estimates.len(), case.truth.len());
+    assert_eq!(pf.run.innovations.len(), runs[0].run.innovations.len());
+    assert!(pf.metrics.position.rms.iter().all(|v| v.is_finite()));
+    let note = "PF + GPS: no smoother: the particle filter has none";
+    let table = fusekit_models::report::comparison_table(&runs);
+    assert!(table.contains(note), "{table}");
+    assert!(runs
+        .iter()
+        .all(|r| r.label == "PF + GPS" || r.note.is_none()));
+
+    let final_bits = |s: &Scenario| {
+        let (run, _) = s
+            .clone()
+            .with_engine(EngineKind::Particle)
+            .run(case, true)
+            .unwrap();
+        run.estimates.last().unwrap().x.map(f64::to_bits)
+    };
+    assert_eq!(
+        final_bits(&scenario),
+        pf.run.estimates.last().unwrap().x.map(f64::to_bits)
+    );
+    let other_run = scenario.clone().with_seed(scenario.seed + 1);
+    assert_ne!(scenario.particle_seed(), other_run.particle_seed());
+    assert_ne!(final_bits(&scenario), final_bits(&other_run));
+}
+
+/// The fixed-lag row of the comparison: the ESKF's estimate at every step given the fixes
+/// up to 2 s later. Over the run's last lag no later fix exists, so there it is the RTS
+/// smoother's estimate to the bit (the same forward run, the same backward recursion from
+/// the same end); everywhere else it has seen 20 more fixes than the filter had, and on the
+/// paper's case its position RMS is below the filter's on every axis (measured 1.90 / 1.68
+/// / 2.32 m against 3.43 / 3.20 / 2.77; the RTS's, which has seen every fix, 1.09 / 1.01 /
+/// 2.38 — one realisation need not order the two smoothers).
+#[test]
+fn the_fixed_lag_row_is_the_rts_over_the_last_lag_and_beats_the_filter() {
+    use fusekit::EngineKind;
+    let case = default_case();
+    let scenario = Scenario::default()
+        .with_smoother(true)
+        .with_fixed_lag_s(Some(2.0));
+    let runs = scenario
+        .compare(case, &[EngineKind::Eskf], &mut ())
+        .unwrap();
+    let labels: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
+    assert_eq!(
+        labels,
+        [
+            "ESKF + GPS",
+            "ESKF + GPS + RTS",
+            "ESKF + GPS + FL 2 s",
+            "INS only"
+        ]
+    );
+    let (filter, rts, lagged) = (&runs[0], &runs[1], &runs[2]);
+    assert_eq!(lagged.run.estimates.len(), filter.run.estimates.len());
+    let end = filter.run.estimates.last().unwrap().t;
+    let mut last_lag = 0;
+    for (l, s) in lagged.run.estimates.iter().zip(&rts.run.estimates) {
+        assert_eq!(l.t, s.t);
+        if l.t > end - 2.0 + 1e-6 {
+            assert_eq!(l.x.map(f64::to_bits), s.x.map(f64::to_bits), "t = {}", l.t);
+            assert_eq!(l.p.map(f64::to_bits), s.p.map(f64::to_bits), "t = {}", l.t);
+            last_lag += 1;
+        }
+    }
+    assert!(last_lag >= 199, "{last_lag} steps in the last lag");
+    for k in 0..3 {
+        let rms = |r: &fusekit_models::rd08::NamedRun| r.metrics.position.rms[k];
+        assert!(
+            rms(lagged) < rms(filter),
+            "axis {k}: filter {}, FL {}",
+            rms(filter),
+            rms(lagged)
+        );
+    }
+}

@@ -622,7 +622,10 @@ fn fresh_filters() -> Vec<InsEngine> {
         .into_iter()
         .flat_map(|s| {
             fusekit::EngineKind::ALL.map(|engine| {
-                let s = s.clone().with_engine(engine);
+                let s = s
+                    .clone()
+                    .with_engine(engine)
+                    .with_particle(fusekit::engine::ParticleConfig::default().with_particles(64));
                 s.build_filter_at(x0, 0.0).unwrap()
             })
         })
@@ -759,7 +762,9 @@ fn checkpoint_and_resume_is_bitwise_identical() {
     let case = default_case();
     let n = 2_000; // 20 s of flight
     for engine in fusekit::EngineKind::ALL {
-        let scenario = gated().with_engine(engine);
+        let scenario = gated()
+            .with_engine(engine)
+            .with_particle(fusekit::engine::ParticleConfig::default().with_particles(64));
         let filter = scenario
             .build_filter_at(scenario.initial_estimate(&case.truth[0]), 0.0)
             .unwrap();

@@ -531,7 +531,10 @@ fn every_engine_by_name_from_one_p0_agrees_on_a_linear_gaussian_model() {
         }
     }
     assert!("kalman".parse::<EngineKind>().is_err());
-    assert!(builder.build_named("pf").is_err());
+    assert_eq!(
+        builder.build_named("pf").unwrap().kind(),
+        EngineKind::Particle
+    );
 }
 
 #[test]
@@ -556,9 +559,20 @@ fn the_engines_use_the_state_dependent_noise() {
             .update(&Ranging, &SVector::<f64, 1>::new(100.0))
             .unwrap()
             .covariance[(0, 0)];
-        // σ = 0.1 m near the origin, 1.1 m at 100 m; P adds 1e-6.
-        assert!((s_near - (0.01 + 1e-6)).abs() < 1e-9, "{kind}: {s_near}");
-        assert!((s_far - (1.21 + 1e-6)).abs() < 1e-9, "{kind}: {s_far}");
+        // σ = 0.1 m near the origin, 1.1 m at 100 m; P adds 1e-6. The particle filter's S
+        // is its particles' mean R(x) plus their spread's sample variance: 1 000 particles
+        // of σ = 1e-3 m move R = σ(x)² by at most 2·1.1·0.01·3e-3 ≈ 7e-5 (3σ), the sample variance
+        // by a few 1e-8, so 1e-4 holds it; the Gaussian engines are exact to round-off.
+        let tolerance = if kind == EngineKind::Particle {
+            1e-4
+        } else {
+            1e-9
+        };
+        assert!(
+            (s_near - (0.01 + 1e-6)).abs() < tolerance,
+            "{kind}: {s_near}"
+        );
+        assert!((s_far - (1.21 + 1e-6)).abs() < tolerance, "{kind}: {s_far}");
     }
 }
 
@@ -671,7 +685,8 @@ impl ProcessModel<2, 1> for VibratingCart {
 #[test]
 fn the_engines_use_the_state_and_time_dependent_input_noise() {
     let w = SMatrix::<f64, 1, 1>::new(1e-4);
-    for kind in EngineKind::ALL {
+    // The Gaussian engines' covariance, exactly; the particle filter's is a sample's.
+    for kind in EngineKind::GAUSSIAN {
         let build = |at: f64| {
             FilterBuilder::new(Continuous::new(VibratingCart), Euclidean)
                 .initial(SVector::zeros(), SMatrix::identity() * 1e-6)
@@ -718,7 +733,7 @@ fn the_smoother_refuses_a_numerically_singular_predicted_covariance() {
         }
     }
     let p0 = SMatrix::<f64, 2, 2>::new(1.0, 1.0, 1.0, 1.0 + 1e-13);
-    for kind in EngineKind::ALL {
+    for kind in EngineKind::GAUSSIAN {
         let mut filter = FilterBuilder::new(Continuous::new(Still), Euclidean)
             .initial(SVector::zeros(), p0)
             .noise(ProcessNoise::additive(SMatrix::zeros()))

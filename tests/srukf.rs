@@ -707,7 +707,7 @@ fn is_chosen_by_name_and_smooths_as_the_ukf() {
     let kind: EngineKind = "srukf".parse().unwrap();
     assert_eq!(kind, EngineKind::Srukf);
     assert_eq!(kind.name(), "srukf");
-    assert_eq!(kind.smoother_name(), "URTS");
+    assert_eq!(kind.smoother_name(), Some("URTS"));
     assert!(EngineKind::ALL.contains(&kind));
     assert!(EngineKind::NAMES.contains("srukf"));
     let builder = FilterBuilder::new(Discrete(CvPlane), Euclidean)

@@ -31,6 +31,7 @@
 //! assert!(attitude_error_deg(&truth, &filter.estimate()) < 1.0);
 //! ```
 
+use fusekit::engine::ParticleConfig;
 use fusekit::eval::Block;
 use fusekit::manifold::{quat_mul_pure, quat_to_dcm, QuaternionBlock, StateSpace};
 use fusekit::model::{euler_step, rk4_step};
@@ -221,6 +222,7 @@ pub fn builder(sensors: &Sensors, x0: SVector<f64, N>, p0: SMatrix<f64, D, D>) -
     FilterBuilder::new(Continuous::new(Attitude), AhrsSpace::default())
         .initial(x0, p0)
         .noise(sensors.process_noise())
+        .particle_config(ParticleConfig::default().with_regularization(Some(1.0)))
 }
 
 // ---------------------------------------------------------------------------------------

@@ -357,6 +357,7 @@ mod tests {
             accel_bias: block(0.0),
             bias_convergence_s: [settled[0], settled[1], settled[2], None, None, None],
             mean_nees: 0.0,
+            nees_singular: 0,
             nees: nees.to_vec(),
             block_nees: [block_nees; 5],
             nees_in_bounds: 0.0,

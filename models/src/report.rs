@@ -24,7 +24,8 @@ pub enum ReportError {
     Plot(#[from] PlotError),
 }
 
-/// [`format_table`] of a comparison's runs, and how each iterated smoother converged.
+/// [`format_table`] of a comparison's runs, then each run's note and how each iterated
+/// smoother converged.
 pub fn comparison_table(runs: &[NamedRun]) -> String {
     let mut table = format_table(
         &runs
@@ -33,6 +34,9 @@ pub fn comparison_table(runs: &[NamedRun]) -> String {
             .collect::<Vec<_>>(),
     );
     for r in runs {
+        if let Some(note) = &r.note {
+            table.push_str(&format!("\n{}: {note}", r.label));
+        }
         if let Some(it) = &r.run.iterated {
             table.push_str(&format!(
                 "\n{}: {} Gauss–Newton steps ({} passes), MAP cost {:.4e} → {:.4e}: {}",
@@ -184,7 +188,13 @@ pub fn format_table(runs: &[(String, RunMetrics)]) -> String {
         ),
         (
             "mean NEES (15 dof) / in 95% band",
-            Box::new(|m| format!("{:.2} / {:.0}%", m.mean_nees, 100.0 * m.nees_in_bounds)),
+            Box::new(|m| {
+                let mut cell = format!("{:.2} / {:.0}%", m.mean_nees, 100.0 * m.nees_in_bounds);
+                if m.nees_singular > 0 {
+                    cell += &format!(" ({} steps: P singular)", m.nees_singular);
+                }
+                cell
+            }),
         ),
         (
             "mean NIS (3 dof) [95% bounds]",

@@ -1101,6 +1101,12 @@ cases! {
         "[iterated_smoother]\nmax_iterations = 0\n", &["iterated_smoother", "max_iterations ≥ 1"]);
     config_iterated_smoother_typo: config_refused(Cmd::Run, "[iterated_smoother]\ntolerence = 0.1\n",
         &["line 2", "`tolerence`", "did you mean `tolerance`?"]);
+    config_no_particles: config_refused(Cmd::Run, "engine = \"pf\"\n[particle]\nparticles = 0\n",
+        &["particle:", "at least one particle"]);
+    config_particle_typo: config_refused(Cmd::Run, "[particle]\nparticle = 10\n",
+        &["line 2", "`particle`", "did you mean `particles`?"]);
+    config_fixed_lag_not_positive: config_refused(Cmd::Run, "fixed_lag_s = -2.0\n",
+        &["fixed_lag_s = -2", "positive and finite"]);
     config_missing_file: missing_config();
     config_is_a_folder: config_folder();
     config_pad_wait_on_a_log_without_one: pad_wait_on_a_log_without_one();
@@ -2176,8 +2182,14 @@ fn compare_takes_the_example_options() {
             "--sigma-points",
             "cubature",
             "--iterated",
+            "--fixed-lag",
+            "0.5",
         ],
     );
+    // A fixed-lag run of an earlier comparison, with another lag: removed, not left to
+    // look current.
+    std::fs::create_dir_all(case.path("out")).unwrap();
+    std::fs::write(case.path("out/estimates_ukf_gps_fl_3_s.csv"), "stale").unwrap();
     let out = case.run(&args);
     assert_ok(&out);
     let printed = &out.stdout;
@@ -2185,12 +2197,16 @@ fn compare_takes_the_example_options() {
         printed.contains("GPS + IEKS: ") && printed.contains("Gauss–Newton steps"),
         "{printed}"
     );
+    assert!(printed.contains("UKF + GPS + FL 0.5 s"), "{printed}");
+    assert!(case.path("out/estimates_ukf_gps_fl_0.5_s.csv").is_file());
+    assert!(!case.path("out/estimates_ukf_gps_fl_3_s.csv").exists());
     let written: toml::Table = String::from_utf8(case.read("out/scenario.toml"))
         .unwrap()
         .parse()
         .unwrap();
     assert_eq!(written["engine"].as_str(), Some("ukf"));
     assert!(written.contains_key("iterated_smoother"), "{written}");
+    assert_eq!(written["fixed_lag_s"].as_float(), Some(0.5));
     assert_eq!(written["q_variant"].as_str(), Some("literal"));
     assert_eq!(written["initial_error"].as_str(), Some("truth"));
     assert_eq!(

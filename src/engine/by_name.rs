@@ -22,15 +22,17 @@ use crate::model::{MeasurementModel, Propagator};
 /// The engines [`Engine`] can be: the value a configuration names.
 ///
 /// Parses from (and serialises to) its lower-case name: `"ekf"`, `"eskf"`, `"ukf"`,
-/// `"iekf"`, `"ieskf"`, `"srukf"`. The iterated engines are the Kalman engines with
+/// `"iekf"`, `"ieskf"`, `"srukf"`, `"pf"`. The iterated engines are the Kalman engines with
 /// [`KalmanConfig::iterated`] on ([`IteratedUpdate::default`] unless the policy sets it).
+/// The particle filter takes [`FilterBuilder::particle_config`]; it has no smoother
+/// ([`EngineKind::has_smoother`]).
 ///
 /// ```
 /// use fusekit::EngineKind;
 /// let kind: EngineKind = "eskf".parse().unwrap();
 /// assert_eq!(kind, EngineKind::Eskf);
 /// assert_eq!(kind.name(), "eskf");
-/// assert!("kalman".parse::<EngineKind>().unwrap_err().contains("ekf, eskf, ukf, iekf, ieskf, srukf"));
+/// assert!("kalman".parse::<EngineKind>().unwrap_err().contains("ekf, eskf, ukf, iekf, ieskf, srukf, pf"));
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -50,11 +52,26 @@ pub enum EngineKind {
     /// The square-root UKF ([`Srukf`]): the UKF carrying the Cholesky factor of its
     /// covariance.
     Srukf,
+    /// The bootstrap particle filter ([`ParticleFilter`]).
+    #[serde(rename = "pf")]
+    Particle,
 }
 
 impl EngineKind {
     /// Every engine, in the order of their names in [`EngineKind::NAMES`].
-    pub const ALL: [EngineKind; 6] = [
+    pub const ALL: [EngineKind; 7] = [
+        EngineKind::Ekf,
+        EngineKind::Eskf,
+        EngineKind::Ukf,
+        EngineKind::Iekf,
+        EngineKind::Ieskf,
+        EngineKind::Srukf,
+        EngineKind::Particle,
+    ];
+
+    /// The Gaussian engines: those that carry a mean and a covariance (every engine but the
+    /// particle filter), each with a fixed-interval smoother.
+    pub const GAUSSIAN: [EngineKind; 6] = [
         EngineKind::Ekf,
         EngineKind::Eskf,
         EngineKind::Ukf,
@@ -64,7 +81,7 @@ impl EngineKind {
     ];
 
     /// The names a configuration may use, comma-separated (for error messages and help).
-    pub const NAMES: &'static str = "ekf, eskf, ukf, iekf, ieskf, srukf";
+    pub const NAMES: &'static str = "ekf, eskf, ukf, iekf, ieskf, srukf, pf";
 
     /// The engine's name, as parsed.
     pub fn name(self) -> &'static str {
@@ -75,15 +92,23 @@ impl EngineKind {
             EngineKind::Iekf => "iekf",
             EngineKind::Ieskf => "ieskf",
             EngineKind::Srukf => "srukf",
+            EngineKind::Particle => "pf",
         }
     }
 
+    /// Whether the engine has a fixed-interval smoother (every engine but the particle
+    /// filter, whose [`Smoother::smooth`] is an error).
+    pub fn has_smoother(self) -> bool {
+        self.smoother_name().is_some()
+    }
+
     /// The name of its fixed-interval smoother: "URTS" (unscented RTS) for the UKF and the
-    /// square-root UKF, "RTS" for the Kalman engines.
-    pub fn smoother_name(self) -> &'static str {
+    /// square-root UKF, "RTS" for the Kalman engines, none for the particle filter.
+    pub fn smoother_name(self) -> Option<&'static str> {
         match self {
-            EngineKind::Ukf | EngineKind::Srukf => "URTS",
-            _ => "RTS",
+            EngineKind::Ukf | EngineKind::Srukf => Some("URTS"),
+            EngineKind::Particle => None,
+            _ => Some("RTS"),
         }
     }
 }
@@ -110,11 +135,13 @@ impl std::str::FromStr for EngineKind {
     }
 }
 
-/// Any engine on one model, chosen at run time: the enum of the four, forwarding
+/// Any engine on one model, chosen at run time: the enum of the engines, forwarding
 /// [`Filter`] and [`Smoother`] to the one it holds. Build it with [`FilterBuilder`].
 ///
-/// A `match` per call is negligible beside the matrix work of a step; every
-/// variant holds its matrices inline, so no call chases a pointer.
+/// A `match` per call is negligible beside the matrix work of a step; every Gaussian
+/// variant holds its matrices inline, so no call chases a pointer. The model and its space
+/// must be `Sync`, because the particle filter propagates its particles on several threads
+/// (every model of plain data is).
 // Every variant holds a few kB of fixed-size matrices; boxing would only add a pointer
 // chase to each step.
 #[allow(clippy::large_enum_variant)]
@@ -132,6 +159,8 @@ pub enum Engine<P, Sp, const N: usize, const D: usize, const U: usize, B = Nalge
     Ukf(Ukf<P, Sp, N, D, U, B>),
     /// Square-root unscented Kalman filter.
     Srukf(Srukf<P, Sp, N, D, U, B>),
+    /// Bootstrap particle filter (it has no covariance algebra, so no backend).
+    Particle(ParticleFilter<P, Sp, N, D, U>),
 }
 
 /// Calls `$body` with `$f` bound to the engine inside an [`Engine`].
@@ -142,14 +171,15 @@ macro_rules! each_engine {
             Engine::Eskf($f) => $body,
             Engine::Ukf($f) => $body,
             Engine::Srukf($f) => $body,
+            Engine::Particle($f) => $body,
         }
     };
 }
 
 impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Engine<P, Sp, N, D, U, B>
 where
-    P: Propagator<N, U>,
-    Sp: StateSpace<N, D>,
+    P: Propagator<N, U> + Sync,
+    Sp: StateSpace<N, D> + Sync,
     B: Backend,
 {
     /// Which engine this is (a Kalman engine with an iterated update is the iterated one).
@@ -161,6 +191,7 @@ where
             Engine::Eskf(_) => EngineKind::Eskf,
             Engine::Ukf(_) => EngineKind::Ukf,
             Engine::Srukf(_) => EngineKind::Srukf,
+            Engine::Particle(_) => EngineKind::Particle,
         }
     }
 
@@ -171,6 +202,7 @@ where
             Engine::Eskf(f) => Engine::Eskf(f.with_backend(backend)),
             Engine::Ukf(f) => Engine::Ukf(f.with_backend(backend)),
             Engine::Srukf(f) => Engine::Srukf(f.with_backend(backend)),
+            Engine::Particle(f) => Engine::Particle(f),
         }
     }
 }
@@ -178,8 +210,8 @@ where
 impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Filter<N, D, U>
     for Engine<P, Sp, N, D, U, B>
 where
-    P: Propagator<N, U>,
-    Sp: StateSpace<N, D>,
+    P: Propagator<N, U> + Sync,
+    Sp: StateSpace<N, D> + Sync,
     B: Backend,
 {
     #[inline]
@@ -219,8 +251,8 @@ where
 impl<P, Sp, const N: usize, const D: usize, const U: usize, B> SetEstimate<N, D, U>
     for Engine<P, Sp, N, D, U, B>
 where
-    P: Propagator<N, U>,
-    Sp: StateSpace<N, D>,
+    P: Propagator<N, U> + Sync,
+    Sp: StateSpace<N, D> + Sync,
     B: Backend,
 {
     fn set_estimate(&mut self, x: SVector<f64, N>, p: SMatrix<f64, D, D>) -> Result<()> {
@@ -231,8 +263,8 @@ where
 impl<P, Sp, const N: usize, const D: usize, const U: usize, B> Smoother<N, D>
     for Engine<P, Sp, N, D, U, B>
 where
-    P: Propagator<N, U>,
-    Sp: StateSpace<N, D>,
+    P: Propagator<N, U> + Sync,
+    Sp: StateSpace<N, D> + Sync,
     B: Backend,
 {
     fn record_history(&mut self, on: bool) {
@@ -563,7 +595,11 @@ where
     ///     assert_eq!(builder.build(kind).unwrap().kind(), kind);
     /// }
     /// ```
-    pub fn build(&self, kind: EngineKind) -> Result<Engine<P, Sp, N, D, U>> {
+    pub fn build(&self, kind: EngineKind) -> Result<Engine<P, Sp, N, D, U>>
+    where
+        P: Sync,
+        Sp: Sync,
+    {
         Ok(match kind {
             EngineKind::Ekf => Engine::Ekf(self.ekf()?),
             EngineKind::Eskf => Engine::Eskf(self.eskf()?),
@@ -571,12 +607,17 @@ where
             EngineKind::Iekf => Engine::Ekf(self.iekf()?),
             EngineKind::Ieskf => Engine::Eskf(self.ieskf()?),
             EngineKind::Srukf => Engine::Srukf(self.srukf()?),
+            EngineKind::Particle => Engine::Particle(self.particle()?),
         })
     }
 
     /// [`FilterBuilder::build`] from an engine's name (`"ekf"`, `"eskf"`, `"ukf"`, `"iekf"`,
-    /// `"ieskf"`, `"srukf"`).
-    pub fn build_named(&self, name: &str) -> Result<Engine<P, Sp, N, D, U>> {
+    /// `"ieskf"`, `"srukf"`, `"pf"`).
+    pub fn build_named(&self, name: &str) -> Result<Engine<P, Sp, N, D, U>>
+    where
+        P: Sync,
+        Sp: Sync,
+    {
         let kind = name
             .parse()
             .map_err(|what| FilterError::InvalidConfig { what })?;

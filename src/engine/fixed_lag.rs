@@ -106,7 +106,7 @@ fn check_lag(lag_s: f64) -> Result<()> {
 
 /// How close to `t − lag` a recorded time counts as at it: a grid's round-off, relative to
 /// the lag and to the times themselves (epoch stamps carry ~1e-7 s of it).
-fn tolerance(lag: f64, t: f64) -> f64 {
+pub(super) fn tolerance(lag: f64, t: f64) -> f64 {
     (1e-9 * lag.max(1.0)).max(4.0 * f64::EPSILON * t.abs())
 }
 
@@ -124,6 +124,17 @@ impl<F> FixedLag<F> {
     /// The engine, taken back.
     pub fn into_filter(self) -> F {
         self.filter
+    }
+
+    /// The filter's time when the record began.
+    pub(crate) fn begun(&self) -> f64 {
+        self.begun
+    }
+
+    /// Whether a predict to `next` trims the record (it drops the steps that end before
+    /// `next − lag`).
+    pub(crate) fn trims_at(&self, next: f64) -> bool {
+        next - self.start >= 2.0 * self.lag
     }
 }
 
@@ -195,7 +206,7 @@ where
     fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
         self.filter.predict(u, dt)?;
         let t = self.filter.time();
-        if t - self.start >= 2.0 * self.lag {
+        if self.trims_at(t) {
             // Keep a lag's worth: the steps that end after `t − lag` (so that `t − lag`
             // itself stays covered, whatever the grid).
             self.start = t - self.lag;

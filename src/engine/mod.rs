@@ -11,10 +11,11 @@
 //!   whose update runs Gauss–Newton to the MAP estimate ([`IteratedUpdate`]).
 //!
 //! - [`Engine`]: any of them, chosen at run time by an [`EngineKind`] (`"ekf"`, `"eskf"`,
-//!   `"ukf"`, `"iekf"`, `"ieskf"`, `"srukf"`), built by a [`FilterBuilder`] from one
+//!   `"ukf"`, `"iekf"`, `"ieskf"`, `"srukf"`, `"pf"`), built by a [`FilterBuilder`] from one
 //!   tangent-space `P₀`.
 //! - [`Smoother`]: each engine's fixed-interval smoother (RTS, unscented RTS), and
-//!   [`FixedLag`], any of them smoothed with a fixed lag while it runs.
+//!   [`FixedLag`], any of them smoothed with a fixed lag while it runs
+//!   ([`FixedLagRecorder`] keeps every lagged estimate).
 //!
 //! The Kalman engines are [`Kalman`] with a different *chart* (the coordinates the covariance
 //! lives in), so they share every line of the predict and update. All Jacobians — `Φ`, `G`,
@@ -24,6 +25,7 @@ mod by_name;
 mod fixed_lag;
 mod imm;
 mod kalman;
+mod lagged;
 mod linearize;
 mod nominal;
 mod particle;
@@ -35,6 +37,7 @@ pub use by_name::{Engine, EngineKind, FilterBuilder, InitialCovariance};
 pub use fixed_lag::FixedLag;
 pub use imm::{Imm, ModeProbabilities, SetEstimate};
 pub use kalman::{Ekf, Eskf, Kalman};
+pub use lagged::FixedLagRecorder;
 pub use nominal::{Nominal, NominalCost, NominalPass};
 pub use particle::{ParticleConfig, ParticleFilter};
 pub use smoother::{PredictRecord, SmoothedEstimate, Smoother};

@@ -445,6 +445,30 @@ where
     }
 }
 
+/// The IMM's mixing (and any user who resets the estimate) hands the particle filter a
+/// Gaussian: its particles are drawn afresh from `N(x, P)` and equally weighted.
+impl<P, Sp, const N: usize, const D: usize, const U: usize> super::SetEstimate<N, D, U>
+    for ParticleFilter<P, Sp, N, D, U>
+where
+    P: Propagator<N, U> + Sync,
+    Sp: StateSpace<N, D> + Sync,
+{
+    fn set_estimate(&mut self, x: SVector<f64, N>, p: SMatrix<f64, D, D>) -> Result<()> {
+        check_finite("estimate", x.as_slice())?;
+        let l = root(&p, "covariance")?;
+        let space = &self.space;
+        let (seed, step) = (self.config.seed, self.draws);
+        for (i, particle) in self.particles.iter_mut().enumerate() {
+            let mut rng = stream(seed, Draw::Initial, step, i);
+            *particle = space.plus(&x, &(l * standard_normal::<_, D>(&mut rng)));
+            space.normalize(particle);
+        }
+        self.weights.fill(1.0 / self.particles.len() as f64);
+        self.draws += 1;
+        Ok(())
+    }
+}
+
 impl<P, Sp, const N: usize, const D: usize, const U: usize> Smoother<N, D>
     for ParticleFilter<P, Sp, N, D, U>
 where

@@ -15,7 +15,7 @@
 //!   [`Scenario::pad`] asks for a static wait on the pad with zero-velocity and
 //!   known-position pseudo-measurements ([`crate::rd08::pad`]).
 
-use fusekit::engine::{CholeskyRepair, SigmaPoints};
+use fusekit::engine::{CholeskyRepair, ParticleConfig, SigmaPoints};
 use fusekit::run::IteratedSmoothing;
 use fusekit::{
     Continuous, EngineKind, FilterBuilder, FilterError, InputNoiseScaling, KalmanConfig,
@@ -140,6 +140,10 @@ pub struct Scenario {
     pub sigma_points: SigmaPoints,
     /// The UKF's policy for a covariance that loses positive definiteness.
     pub cholesky_repair: CholeskyRepair,
+    /// The particle filter's settings (used when `engine = "pf"`; `[particle]` in a file).
+    /// Its draws are seeded by [`ParticleConfig::seed`] and [`Scenario::seed`] together
+    /// ([`Scenario::particle_seed`]), so each run of a campaign draws its own particles.
+    pub particle: ParticleConfig,
     /// Also run the fixed-interval smoother (RTS; unscented RTS for the UKF) over the run.
     /// It keeps every predict step in memory (6.4 kB a step for the EKF's 16-state chart,
     /// 5.6 kB for the 15-state ones) besides the filtered, the smoothed and the regridded
@@ -150,6 +154,9 @@ pub struct Scenario {
     /// these settings: the batch MAP trajectory, from the estimate at the flight's start
     /// (`[iterated_smoother]` in a file; `None`: not run).
     pub iterated_smoother: Option<IteratedSmoothing>,
+    /// Also smooth each engine's flight with this fixed lag (s) (`None`: not run): at
+    /// every step the estimate given the fixes up to a lag later ([`crate::rd08::fixed_lag_flight`]).
+    pub fixed_lag_s: Option<f64>,
     /// The pre-launch wait on the pad (off by default: the paper's cold start).
     pub pad: PadAlignment,
 }
@@ -175,10 +182,14 @@ fusekit::with_setters!(Scenario {
     with_sigma_points => sigma_points: SigmaPoints,
     /// Sets [`Scenario::cholesky_repair`].
     with_cholesky_repair => cholesky_repair: CholeskyRepair,
+    /// Sets [`Scenario::particle`].
+    with_particle => particle: ParticleConfig,
     /// Sets [`Scenario::smoother`].
     with_smoother => smoother: bool,
     /// Sets [`Scenario::iterated_smoother`].
     with_iterated_smoother => iterated_smoother: Option<IteratedSmoothing>,
+    /// Sets [`Scenario::fixed_lag_s`].
+    with_fixed_lag_s => fixed_lag_s: Option<f64>,
     /// Sets [`Scenario::pad`].
     with_pad => pad: PadAlignment,
 });
@@ -196,8 +207,10 @@ impl Default for Scenario {
             sensors: SensorConfig::default(),
             sigma_points: SigmaPoints::default(),
             cholesky_repair: CholeskyRepair::default(),
+            particle: ParticleConfig::default(),
             smoother: false,
             iterated_smoother: None,
+            fixed_lag_s: None,
             pad: PadAlignment::default(),
         }
     }
@@ -255,6 +268,14 @@ impl Scenario {
                 return invalid(format!("initial_sigma.{key} = {v} must be finite and ≥ 0"));
             }
         }
+        self.particle
+            .validate()
+            .map_err(|e| ScenarioError::Invalid(format!("particle: {e}")))?;
+        if let Some(lag) = self.fixed_lag_s {
+            if !(lag > 0.0 && lag.is_finite()) {
+                return invalid(format!("fixed_lag_s = {lag} must be positive and finite"));
+            }
+        }
         if let Some(settings) = &self.iterated_smoother {
             settings
                 .validate()
@@ -274,6 +295,16 @@ impl Scenario {
             config.gate_probability = None;
         }
         config
+    }
+
+    /// The seed of the particle filter's draws: [`ParticleConfig::seed`] mixed with the
+    /// run's [`Scenario::seed`] (SplitMix64's finaliser, so neighbouring seeds give
+    /// unrelated streams).
+    pub fn particle_seed(&self) -> u64 {
+        let mut z = self.particle.seed ^ self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
     }
 
     /// The GPS measurement model of the sensor configuration (R of eq. 28).
@@ -360,7 +391,8 @@ impl Scenario {
             .config(self.kalman_config())
             .sigma_points(self.sigma_points)
             .repair(self.cholesky_repair)
-            .smoothing(self.smoother)
+            .particle_config(self.particle.with_seed(self.particle_seed()))
+            .smoothing(self.smoother && self.engine.has_smoother())
     }
 
     /// The configured engine ([`Scenario::engine`]) at `x̂₀` and time `t0`.

@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use fusekit::engine::NominalPass;
+use fusekit::engine::{FixedLag, FixedLagRecorder, NominalPass};
 use fusekit::run::{
     iterated_smooth, on_grid, run, smooth, IteratedSmoothing, MeasurementSource, Recording,
     RunConfig, RunError, RunObserver, Stream, Timing,
@@ -174,6 +174,35 @@ pub fn fly_filter(
     data: &FlightData,
     observer: &mut dyn FlightObserver,
 ) -> Result<(InsEngine, FilterRun), CaseError> {
+    let (mut filter, pad, first) = aligned_filter(scenario, x0_hat, data)?;
+    let fixes = &data.gps.unwrap_or(&[])[first..];
+    let model = scenario.gps_model();
+    let mut run = run_flight(
+        &mut filter,
+        data.imu,
+        fixes,
+        &model,
+        data.end,
+        Recording::Every(1),
+        observer,
+    )
+    .map_err(|e| index_in_log(e, first))?;
+    run.pad = pad;
+    run.gps_unused = first;
+    if scenario.smoother && scenario.engine.has_smoother() {
+        smooth_flight(&filter, &mut run)?;
+    }
+    Ok((filter, run))
+}
+
+/// `scenario`'s engine at `x̂₀` and `data`'s start, through the pad alignment if the
+/// scenario has one: the filter at the flight phase's start, the pad's report and the index
+/// of the first GPS fix of the flight phase.
+fn aligned_filter(
+    scenario: &Scenario,
+    x0_hat: SVector<f64, NX>,
+    data: &FlightData,
+) -> Result<(InsEngine, PadReport, usize), CaseError> {
     let fixes = data.gps.unwrap_or(&[]);
     check_fix_times(fixes)?;
     let mut filter = scenario.build_filter_at(x0_hat, data.start)?;
@@ -191,23 +220,45 @@ pub fn fly_filter(
         PadReport::default()
     };
     let first = first_flight_fix(scenario, fixes, filter.time());
-    let model = scenario.gps_model();
+    Ok((filter, pad, first))
+}
+
+/// The label of `engine`'s fixed-lag run in a comparison: "EKF + GPS + FL 2 s".
+pub fn fixed_lag_label(engine: EngineKind, lag_s: f64) -> String {
+    format!("{} + FL {lag_s} s", aided_label(engine))
+}
+
+/// Flies `scenario`'s engine from `x̂₀` through `data` as [`fly_filter`] does, smoothed
+/// with a fixed lag of `lag_s` over the flight phase ([`FixedLagRecorder`]): at every IMU
+/// step the estimate given every fix up to `lag_s` later — what a real-time user has one
+/// lag late — and over the last lag the fixed-interval smoother's. Memory holds one to two
+/// lags of record. Its wall time is the flight's, the lagged smoothing included.
+pub fn fixed_lag_flight(
+    scenario: &Scenario,
+    lag_s: f64,
+    x0_hat: SVector<f64, NX>,
+    data: &FlightData,
+    observer: &mut dyn FlightObserver,
+) -> Result<FilterRun, CaseError> {
+    let (filter, pad, first) = aligned_filter(scenario, x0_hat, data)?;
+    let fixes = &data.gps.unwrap_or(&[])[first..];
+    let started = Instant::now();
+    let mut recorder = FixedLagRecorder::new(FixedLag::new(filter, lag_s)?);
     let mut run = run_flight(
-        &mut filter,
+        &mut recorder,
         data.imu,
-        &fixes[first..],
-        &model,
+        fixes,
+        &scenario.gps_model(),
         data.end,
         Recording::Every(1),
         observer,
     )
     .map_err(|e| index_in_log(e, first))?;
+    run.estimates = on_grid(&recorder.finish()?, &run.estimates, TIME_TOLERANCE)?;
+    run.wall_time_s = started.elapsed().as_secs_f64();
     run.pad = pad;
     run.gps_unused = first;
-    if scenario.smoother {
-        smooth_flight(&filter, &mut run)?;
-    }
-    Ok((filter, run))
+    Ok(run)
 }
 
 /// The index of the first fix of the flight phase, which starts at `from`: with a pad,
@@ -443,7 +494,8 @@ impl Scenario {
 
     /// The comparison the RD-08 example and the `fusekit compare` command print: each of
     /// `engines` with GPS (labelled e.g. "EKF + GPS"), followed by its smoothed pass
-    /// ("EKF + GPS + RTS", "UKF + GPS + URTS") when [`Scenario::smoother`] is on — and,
+    /// ("EKF + GPS + RTS", "UKF + GPS + URTS") when [`Scenario::smoother`] is on and its
+    /// fixed-lag pass ("EKF + GPS + FL 2 s") when [`Scenario::fixed_lag_s`] is set — and,
     /// after the first engine's, the iterated smoother's ("GPS + IEKS", from that engine's
     /// estimate at the flight's start) when [`Scenario::iterated_smoother`] is set — then
     /// the first engine unaided ("INS only"), all from the same initial estimate on the
@@ -466,6 +518,7 @@ impl Scenario {
                 label,
                 run,
                 metrics,
+                note: None,
             }
         };
         for (i, &engine) in engines.iter().enumerate() {
@@ -496,12 +549,34 @@ impl Scenario {
                 }
                 _ => None,
             };
+            let smoothing = self.smoother || self.fixed_lag_s.is_some();
+            let note = (smoothing && !engine.has_smoother())
+                .then(|| "no smoother: the particle filter has none".to_string());
             out.push(NamedRun {
                 label,
                 run,
                 metrics,
+                note,
             });
-            out.extend(smoothed.map(|s| named(smoothed_label(engine), s)));
+            let smoothed = smoothed.zip(smoothed_label(engine));
+            out.extend(smoothed.map(|(s, label)| named(label, s)));
+            if let (Some(lag), true) = (self.fixed_lag_s, engine.has_smoother()) {
+                let label = fixed_lag_label(engine, lag);
+                observer.started(&label, t0, t1);
+                let data = scenario.flight_data(case, true)?;
+                let x0 = case
+                    .truth
+                    .first()
+                    .ok_or(CaseError::Sensors(SensorError::EmptyTruth))?;
+                let lagged = fixed_lag_flight(
+                    &scenario,
+                    lag,
+                    scenario.initial_estimate(x0),
+                    &data,
+                    observer,
+                )?;
+                out.push(named(label, lagged));
+            }
             out.extend(iterated.map(|r| named(ITERATED_LABEL.to_string(), r)));
         }
         if let Some(&first) = engines.first() {
@@ -516,6 +591,7 @@ impl Scenario {
                 label: UNAIDED_LABEL.to_string(),
                 run,
                 metrics,
+                note: None,
             });
         }
         Ok(out)
@@ -531,6 +607,8 @@ pub struct NamedRun {
     pub run: FilterRun,
     /// Its scores against the truth.
     pub metrics: RunMetrics,
+    /// What the table says of it beneath (e.g. that a smoother asked for does not exist).
+    pub note: Option<String>,
 }
 
 impl NamedRun {
@@ -545,9 +623,11 @@ pub fn aided_label(engine: EngineKind) -> String {
     format!("{} + GPS", engine.name().to_uppercase())
 }
 
-/// The label of `engine`'s smoothed run in a comparison: "EKF + GPS + RTS".
-pub fn smoothed_label(engine: EngineKind) -> String {
-    format!("{} + {}", aided_label(engine), engine.smoother_name())
+/// The label of `engine`'s smoothed run in a comparison: "EKF + GPS + RTS" (none for an
+/// engine without a smoother).
+pub fn smoothed_label(engine: EngineKind) -> Option<String> {
+    let smoother = engine.smoother_name()?;
+    Some(format!("{} + {smoother}", aided_label(engine)))
 }
 
 /// A run label as a file-name stem: "EKF + GPS" → "ekf_gps".

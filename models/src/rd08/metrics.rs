@@ -117,8 +117,11 @@ pub struct RunMetrics {
     /// Per bias component (gx, gy, gz, ax, ay, az): the time after which its error stays
     /// within 25 % of the true bias magnitude, or `None` if it never settles.
     pub bias_convergence_s: [Option<f64>; 6],
-    /// Time-averaged NEES (15 dof).
+    /// Time-averaged NEES (15 dof) over the steps where `P` was positive definite.
     pub mean_nees: f64,
+    /// Steps where `P` was singular (a particle cloud collapsed onto one point), which have
+    /// no NEES: left out of [`RunMetrics::mean_nees`], counted outside the band.
+    pub nees_singular: usize,
     /// NEES (15 dof) at every estimate, NaN where P was singular: [`nees_series`] (what a
     /// campaign's ANEES averages over runs; not serialised).
     #[serde(skip)]
@@ -126,7 +129,7 @@ pub struct RunMetrics {
     /// Time-averaged NEES of each 3-state block (velocity, position, attitude, gyro bias,
     /// accelerometer bias; 3 dof each): [`nees_series`].
     pub block_nees: [f64; 5],
-    /// Fraction of steps whose NEES lies inside the two-sided 95 % χ²(15) interval.
+    /// Fraction of all steps whose NEES lies inside the two-sided 95 % χ²(15) interval.
     pub nees_in_bounds: f64,
     /// Mean NIS over accepted GPS updates (3 dof), if any.
     pub mean_nis: Option<f64>,
@@ -185,8 +188,9 @@ pub fn run_metrics(
         accel_bias: BlockSummary::of(errors.iter().map(|e| e.accel_bias)),
         bias_convergence_s,
         mean_nees: mean(&nees),
+        nees_singular: series.len() - nees.len(),
         nees_in_bounds: nees.iter().filter(|n| (lo..=hi).contains(*n)).count() as f64
-            / nees.len().max(1) as f64,
+            / series.len().max(1) as f64,
         nees: series,
         block_nees,
         mean_nis: (!accepted.is_empty()).then(|| mean(&accepted)),
@@ -296,6 +300,25 @@ mod tests {
         assert_eq!(m.bias_convergence_s[..3], [Some(2.0), Some(0.0), None]);
         // The accelerometer biases are exact from the start.
         assert_eq!(m.bias_convergence_s[3..], [Some(0.0); 3]);
+    }
+
+    /// P = 0.4 I with a velocity error of (2, 0, 0): NEES 4/0.4 = 10, inside χ²(15)'s 95 %
+    /// interval [6.26, 27.49]; then P = 0 (a collapsed particle cloud): no NEES. The mean is
+    /// the one defined step's, the singular step is counted and lies outside the band.
+    #[test]
+    fn a_singular_covariance_is_counted_not_averaged() {
+        let x0 = truth([0.0; 3]);
+        let mut a = x0;
+        a[VEL] = 2.0;
+        let run = FilterRun {
+            estimates: vec![estimate(0.0, a, 0.4), estimate(1.0, a, 0.0)],
+            ..FilterRun::default()
+        };
+        let m = run_metrics(&run, &[x0, x0], [1.0; 6]);
+        assert!(m.nees[1].is_nan(), "{:?}", m.nees);
+        assert!((m.mean_nees - 10.0).abs() < 1e-9, "{}", m.mean_nees);
+        assert_eq!(m.nees_singular, 1);
+        assert_eq!(m.nees_in_bounds, 0.5);
     }
 
     /// P = 4 I. A velocity error of (2, 0, 0) gives NEES 4/4 = 1 in full and in the

@@ -20,7 +20,7 @@ pub mod record;
 pub use case::{truth_states, CaseError, Rd08Case};
 pub use config::{InitialEstimate, InitialSigma, InsEngine, QVariant, Scenario, ScenarioError};
 pub use flight::{
-    fly_filter, iterated_flight, iterated_flight_from, run_flight, smooth_flight, FlightData,
-    FlightObserver, NamedRun, ITERATED_LABEL,
+    fixed_lag_flight, fly_filter, iterated_flight, iterated_flight_from, run_flight, smooth_flight,
+    FlightData, FlightObserver, NamedRun, ITERATED_LABEL,
 };
 pub use record::{Estimate, FilterRun, IteratedReport, UNAIDED_LABEL};

@@ -18,8 +18,9 @@ use crate::sensors::BiasModel;
 pub struct CompareOptions {
     /// Engines, comma-separated, each once: ekf (the paper's additive 16-state EKF), eskf
     /// (error-state EKF, multiplicative quaternion), ukf (unscented, on the 15-dim tangent
-    /// space), iekf and ieskf (the two EKFs with iterated updates). The first is the
-    /// scenario's engine and also runs unaided.
+    /// space), iekf and ieskf (the two EKFs with iterated updates), srukf (square-root
+    /// UKF), pf (bootstrap particle filter, `[particle]` in the scenario; no smoother). The
+    /// first is the scenario's engine and also runs unaided.
     #[arg(
         long,
         alias = "engine",
@@ -36,6 +37,11 @@ pub struct CompareOptions {
     /// "GPS + IEKS" [scenario default: `[iterated_smoother]` if the file has one].
     #[arg(long)]
     pub iterated: bool,
+    /// Also run each engine (but pf) smoothed with this fixed lag (s): at every step the
+    /// estimate given the fixes up to a lag later, the real-time smoother's; its rows are
+    /// "EKF + GPS + FL 2 s" [scenario default: `fixed_lag_s`].
+    #[arg(long, value_name = "SECONDS")]
+    pub fixed_lag: Option<f64>,
     /// Which process-noise variant of eq. 29 the filters use [scenario default: consistent].
     #[arg(long, value_enum)]
     pub q: Option<QChoice>,
@@ -112,6 +118,9 @@ impl CompareOptions {
         }
         if let Some(rule) = self.sigma_points {
             scenario.sigma_points = rule.points();
+        }
+        if let Some(lag) = self.fixed_lag {
+            scenario.fixed_lag_s = Some(lag);
         }
         if let Some(s) = self.pad {
             scenario.pad.duration_s = s;
@@ -243,6 +252,8 @@ mod tests {
             "--pad-attitude-sigma",
             "0.5",
             "--no-zero-rate",
+            "--fixed-lag",
+            "1.5",
         ])
         .unwrap();
         let mut s = Scenario::default();
@@ -258,6 +269,7 @@ mod tests {
         assert_eq!(s.sigma_points, SigmaPoints::Julier { kappa: -12.0 });
         assert_eq!((s.pad.duration_s, s.pad.attitude_sigma_deg), (30.0, 0.5));
         assert!(!s.pad.zero_rate);
+        assert_eq!(s.fixed_lag_s, Some(1.5));
     }
 
     #[test]

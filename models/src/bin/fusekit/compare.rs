@@ -1,13 +1,13 @@
 //! `fusekit compare`: engines side by side against a truth file.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::Args;
 use fusekit::EngineKind;
 use fusekit_models::io::{self, ReadOptions};
 use fusekit_models::rd08::flight::{aided_label, label_stem, smoothed_label};
 use fusekit_models::rd08::options::CompareOptions;
-use fusekit_models::rd08::{Rd08Case, UNAIDED_LABEL};
+use fusekit_models::rd08::{Rd08Case, ITERATED_LABEL, UNAIDED_LABEL};
 use fusekit_models::report::{
     comparison_table, run_files, write_comparison, FIGURE_FILES, TABLE_FILE,
 };
@@ -18,13 +18,28 @@ use crate::progress::Progress;
 use crate::{positive, stage_scenario, Common, Result, SCENARIO_FILE};
 
 /// Every file a comparison may write: a new comparison into the same folder replaces or
-/// removes them all, so no figure or run of an earlier one is left to look current.
-fn comparison_outputs() -> Vec<String> {
+/// removes them all, so no figure or run of an earlier one is left to look current. The
+/// fixed-lag runs' names carry their lag, so those of `out` are found by their pattern.
+fn comparison_outputs(out: &Path) -> Vec<String> {
     let labels = EngineKind::ALL
         .iter()
-        .flat_map(|&e| [aided_label(e), smoothed_label(e)])
-        .chain([UNAIDED_LABEL.to_string()]);
+        .flat_map(|&e| std::iter::once(aided_label(e)).chain(smoothed_label(e)))
+        .chain([UNAIDED_LABEL.to_string(), ITERATED_LABEL.to_string()]);
     let mut names: Vec<String> = labels.flat_map(|l| run_files(&label_stem(&l))).collect();
+    let fixed_lag = |name: &str| {
+        let [estimates, innovations] = run_files("");
+        (name.starts_with(estimates.trim_end_matches(".csv"))
+            || name.starts_with(innovations.trim_end_matches(".csv")))
+            && name.contains("_gps_fl_")
+            && name.ends_with(".csv")
+    };
+    if let Ok(entries) = std::fs::read_dir(out) {
+        names.extend(
+            entries
+                .filter_map(|e| e.ok()?.file_name().into_string().ok())
+                .filter(|name| fixed_lag(name)),
+        );
+    }
     names.extend(FIGURE_FILES.iter().map(|f| f.to_string()));
     names.extend([TABLE_FILE.to_string(), SCENARIO_FILE.to_string()]);
     names
@@ -56,7 +71,7 @@ pub fn compare(args: &CompareArgs, console: &mut Console) -> Result<Vec<PathBuf>
     let engines = options.engines()?;
     let mut inputs = args.logs.inputs();
     inputs.push(args.truth.as_path());
-    let names = comparison_outputs();
+    let names = comparison_outputs(&common.out);
     let out = common.out_dir(&inputs, &names)?;
     if args.logs.no_gps {
         return Err("--no-gps: compare always runs the engines with GPS and the first unaided; give the GPS log".into());
