@@ -4,12 +4,14 @@
 //!   the Joseph update — on each backend, and faer's allocating operator API for contrast;
 //! - `ins_predict_pieces`: the parts of one EKF predict on the INS, timed alone;
 //! - `ins_step`: one IMU step (predict: RK4, autodiff Φ and G, Q, covariance) and one GPS
-//!   update of the EKF, the error-state EKF and the UKF on the 16-state INS of
-//!   `fusekit-models`, per backend;
+//!   update of every engine on the 16-state INS of `fusekit-models`, per backend (the
+//!   particle filter, which has no covariance algebra, once);
 //! - `rd08_flight`: a whole RD-08 flight (the default scenario, 100 Hz IMU, 10 Hz GPS)
-//!   filtered by the EKF and by the UKF (and, unrecorded, by the ESKF, the iterated EKFs
-//!   and the square-root UKF), and smoothed — the error-state RTS (`eskf_rts`, filter and smoother) and the
-//!   iterated smoother to convergence (`ieks`) — single-threaded, through the runner
+//!   filtered by the EKF and by the UKF (and, unrecorded, by the ESKF, the iterated EKFs,
+//!   the square-root UKF and the particle filter, whose 1 000 particles propagate on
+//!   rayon's pool), and smoothed — the error-state RTS (`eskf_rts`, filter and smoother),
+//!   the fixed-lag smoother's every estimate 2 s late (`eskf_fixed_lag_2s`) and the
+//!   iterated smoother to convergence (`ieks`) — on one thread otherwise, through the runner
 //!   (`run_flight`) with every estimate recorded (`Recording::Every(1)`) and with the final
 //!   one only (`Recording::Final`: the filtering alone), beside a hand-written loop making
 //!   the same filter calls (`…_hand_loop`: what the runner's bookkeeping is measured
@@ -36,7 +38,7 @@ use fusekit_models::ins::{Gps, Ins, NE, NU, NX, NZ};
 use fusekit_models::rd08::flight::gps_vector;
 use fusekit_models::rd08::imu::imu_input;
 use fusekit_models::rd08::{
-    iterated_flight, run_flight, smooth_flight, InsEngine, Rd08Case, Scenario,
+    fixed_lag_flight, iterated_flight, run_flight, smooth_flight, InsEngine, Rd08Case, Scenario,
 };
 use fusekit_models::rocket::Rocket;
 use fusekit_models::sensors::{GpsFix, ImuSample};
@@ -358,6 +360,7 @@ fn rd08_flight(c: &mut Criterion, ins: &Ins16) {
         EngineKind::Iekf,
         EngineKind::Ieskf,
         EngineKind::Srukf,
+        EngineKind::Particle,
     ] {
         g.bench_function(
             BenchmarkId::new(format!("{}_unrecorded", kind.name()), &label),
@@ -384,8 +387,15 @@ fn rd08_flight(c: &mut Criterion, ins: &Ins16) {
             run
         })
     });
-    let grid = flight(EngineKind::Eskf, Recording::Every(1)).estimates;
     let data = ins.scenario.flight_data(&ins.case, true).unwrap();
+    // The fixed-lag smoother's estimate at every step, 2 s late (one window smoothing per
+    // fix).
+    let eskf = ins.scenario.clone().with_engine(EngineKind::Eskf);
+    let x0 = eskf.initial_estimate(&ins.case.truth[0]);
+    g.bench_function(BenchmarkId::new("eskf_fixed_lag_2s", &label), |b| {
+        b.iter(|| fixed_lag_flight(&eskf, 2.0, x0, &data, &mut ()).unwrap())
+    });
+    let grid = flight(EngineKind::Eskf, Recording::Every(1)).estimates;
     let settings = IteratedSmoothing::default();
     g.bench_function(BenchmarkId::new("ieks", &label), |b| {
         b.iter(|| iterated_flight(&ins.scenario, &settings, &grid[0], &data, &grid).unwrap())
