@@ -58,16 +58,12 @@ pub enum EngineKind {
 }
 
 impl EngineKind {
-    /// Every engine, in the order of their names in [`EngineKind::NAMES`].
-    pub const ALL: [EngineKind; 7] = [
-        EngineKind::Ekf,
-        EngineKind::Eskf,
-        EngineKind::Ukf,
-        EngineKind::Iekf,
-        EngineKind::Ieskf,
-        EngineKind::Srukf,
-        EngineKind::Particle,
-    ];
+    /// Every engine, in the order of their names in [`EngineKind::NAMES`]: the Gaussian
+    /// ones, then the particle filter.
+    pub const ALL: [EngineKind; 7] = {
+        let g = Self::GAUSSIAN;
+        [g[0], g[1], g[2], g[3], g[4], g[5], EngineKind::Particle]
+    };
 
     /// The Gaussian engines: those that carry a mean and a covariance (every engine but the
     /// particle filter), each with a fixed-interval smoother.
