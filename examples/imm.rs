@@ -5,25 +5,24 @@
 //! so a filter with the sensor's `Q` is overconfident there; a filter with a `Q` inflated
 //! for the burn is too loose in the coast. The IMM runs both, with a Markov chain that
 //! leaves the boost at burnout, and weighs them by the GPS innovations. Printed: each
-//! filter's errors and mean NEES over seeded runs, and the boost mode's probability.
+//! filter's errors and mean NEES over seeded runs, and the boost mode's probability. The
+//! IMM is `fusekit_models::rd08::imm`, also a row of the rd08 comparison (`--imm`).
 //!
 //! ```text
 //! cargo run --release --example imm -- --runs 5
 //! ```
 
 use clap::Parser;
-use fusekit::engine::Imm;
 use fusekit::run::Recording;
-use fusekit::{Continuous, Eskf, Filter, ProcessNoise};
-use fusekit_models::ins::{Ins, InsSpace, NE, NU, NX};
+use fusekit::EngineKind;
+use fusekit_models::rd08::imm::{imm_flight, mode_filter, ImmModes};
 use fusekit_models::rd08::metrics::{run_metrics, RunMetrics};
 use fusekit_models::rd08::{run_flight, Rd08Case, Scenario};
 use fusekit_models::rocket::Rocket;
-use nalgebra::SMatrix;
 
 type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
-type Mode = Eskf<Continuous<Ins>, InsSpace, NX, NE, NU>;
 
+/// The boost/coast IMM against each of its modes alone, over seeded runs.
 #[derive(Parser, Debug)]
 #[command(about)]
 struct Args {
@@ -31,7 +30,7 @@ struct Args {
     #[arg(long, default_value_t = 5)]
     runs: u64,
     /// The boost mode's accelerometer noise, as a multiple of the sensor's σ.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = ImmModes::default().boost_scale)]
     boost_scale: f64,
     /// Flight duration analysed, from ignition (s).
     #[arg(long, default_value_t = Scenario::default().duration_s)]
@@ -46,33 +45,17 @@ fn main() {
 }
 
 /// The error-state EKF with the accelerometer's variance scaled by `scale²`.
-fn mode(scenario: &Scenario, case: &Rd08Case, scale: f64) -> Result<Mode> {
-    let t0 = case.log.imu.first().ok_or("no IMU samples")?.t;
+/// One mode alone (the accelerometer's σ × `scale`) with GPS, scored.
+fn fly_mode(scenario: &Scenario, case: &Rd08Case, scale: f64) -> Result<RunMetrics> {
+    let data = scenario.flight_data(case, true)?;
     let x0 = scenario.initial_estimate(&case.truth[0]);
-    let mut w: SMatrix<f64, NU, NU> = scenario
-        .process_noise()
-        .input
-        .ok_or("the scenario's process noise has no input part")?;
-    for i in 3..6 {
-        w[(i, i)] *= scale * scale;
-    }
-    let noise = ProcessNoise::from_inputs(w).with_scaling(scenario.process_noise().scaling);
-    Ok(scenario.builder(x0, t0).noise(noise).eskf()?)
-}
-
-fn fly<F: Filter<NX, NE, NU>>(
-    filter: &mut F,
-    scenario: &Scenario,
-    case: &Rd08Case,
-) -> Result<RunMetrics> {
-    let imu = &case.log.imu;
-    let t_end = imu.last().map_or(f64::NAN, |s| s.t);
+    let (mut filter, (_, first)) = mode_filter(scenario, scale, x0, &data)?;
     let run = run_flight(
-        filter,
-        imu,
-        &case.log.gps,
+        &mut filter,
+        data.imu,
+        &case.log.gps[first..],
         &scenario.gps_model(),
-        t_end,
+        data.end,
         Recording::Every(1),
         &mut (),
     )?;
@@ -80,10 +63,14 @@ fn fly<F: Filter<NX, NE, NU>>(
 }
 
 fn run(args: Args) -> Result<()> {
-    if args.runs == 0 || !(args.boost_scale.is_finite() && args.boost_scale >= 1.0) {
-        return Err("--runs ≥ 1 and a finite --boost-scale ≥ 1".into());
+    if args.runs == 0 {
+        return Err("--runs must be at least 1".into());
     }
-    let base = Scenario::default().with_duration_s(args.duration);
+    let modes = ImmModes::default().with_boost_scale(args.boost_scale);
+    let base = Scenario::default()
+        .with_duration_s(args.duration)
+        .with_engine(EngineKind::Eskf)
+        .with_imm(Some(modes));
     base.validate()?;
     let flight = base.fly(&Rocket::rd08()?)?;
     let labels = ["ESKF (sensor Q)", "ESKF (boost Q)", "IMM boost/coast"];
@@ -92,24 +79,13 @@ fn run(args: Args) -> Result<()> {
     for seed in 1..=args.runs {
         let scenario = base.clone().with_seed(seed);
         let case = scenario.sense(flight.clone())?;
-        let mut coast = mode(&scenario, &case, 1.0)?;
-        let mut boost = mode(&scenario, &case, args.boost_scale)?;
-        // The flight starts in the boost, leaves it at 0.3/s (the burn lasts 4.9 s) and
-        // returns at 1e-3/s.
-        let mut imm = Imm::new(
-            vec![
-                mode(&scenario, &case, args.boost_scale)?,
-                mode(&scenario, &case, 1.0)?,
-            ],
-            InsSpace::default(),
-            vec![1.0, 0.0],
-            vec![vec![0.0, 0.3], vec![1e-3, 0.0]],
-        )?;
-        imm.record_probabilities(true);
+        let data = scenario.flight_data(&case, true)?;
+        let x0 = scenario.initial_estimate(&case.truth[0]);
+        let (imm_run, probabilities) = imm_flight(&scenario, &modes, x0, &data, &mut ())?;
         let metrics = [
-            fly(&mut coast, &scenario, &case)?,
-            fly(&mut boost, &scenario, &case)?,
-            fly(&mut imm, &scenario, &case)?,
+            fly_mode(&scenario, &case, 1.0)?,
+            fly_mode(&scenario, &case, args.boost_scale)?,
+            run_metrics(&imm_run, &case.truth, case.bias_sizes()),
         ];
         for (s, m) in sums.iter_mut().zip(&metrics) {
             s[0] += m.position.rms_norm();
@@ -117,11 +93,10 @@ fn run(args: Args) -> Result<()> {
             s[2] += m.attitude_deg.rms_norm();
             s[3] += m.mean_nees;
         }
-        let t0 = case.log.imu[0].t;
         let at = |t: f64| {
-            imm.recorded_probabilities()
+            probabilities
                 .iter()
-                .find(|r| r.t >= t0 + t - 1e-9)
+                .find(|r| r.t >= data.ignition + t - 1e-9)
                 .map_or(f64::NAN, |r| r.probabilities[0])
         };
         boost_at.push([2.0, 4.0, 6.0, 10.0, 30.0].map(at));

@@ -118,7 +118,12 @@ fn scenarios_round_trip_through_their_reader() {
                 .with_q_variant(q_variant)
                 .with_sigma_points(sigma)
                 .with_iterated_smoother(iterated)
-                .with_fixed_lag_s(iterated.map(|_| 1.5));
+                .with_fixed_lag_s(iterated.map(|_| 1.5))
+                .with_imm(iterated.map(|_| {
+                    fusekit_models::rd08::imm::ImmModes::default()
+                        .with_boost_scale(12.0)
+                        .with_boost_exit_rate(0.5)
+                }));
             if iterated.is_some() {
                 scenario = scenario
                     .with_engine(fusekit::EngineKind::Particle)

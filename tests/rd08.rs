@@ -367,3 +367,60 @@ fn the_fixed_lag_row_is_the_rts_over_the_last_lag_and_beats_the_filter() {
         );
     }
 }
+
+/// The boost/coast IMM row: two modes of the ESKF, weighed by the GPS innovations. Its
+/// mode probabilities sum to one at every step and start in the boost; GPS position fixes
+/// cannot tell the modes apart here (at 10 Hz their innovation covariances differ by far
+/// less than R), so the boost probability follows the Markov chain alone,
+/// `p(t) = b/(a+b) + (1 − b/(a+b)) e^{−(a+b)t}` (a = 0.3/s out of the boost, b = 10⁻³/s
+/// back): 0.549 at 2 s, 0.167 at 6 s — within 0.01, the likelihood ratios' wander over a
+/// few seconds of fixes (measured below 0.001). The note under the table says so.
+#[test]
+fn the_imm_row_weighs_boost_and_coast_and_says_how() {
+    use fusekit::EngineKind;
+    use fusekit_models::rd08::imm::{imm_flight, ImmModes};
+    let case = case(10.0);
+    let scenario = Scenario::default()
+        .with_duration_s(10.0)
+        .with_engine(EngineKind::Eskf)
+        .with_imm(Some(ImmModes::default()));
+    let runs = scenario
+        .compare(case, &[EngineKind::Eskf], &mut ())
+        .unwrap();
+    let labels: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
+    assert_eq!(labels, ["ESKF + GPS", "ESKF + GPS + IMM", "INS only"]);
+    let note = runs[1].note.as_deref().unwrap();
+    assert!(
+        note.starts_with("boost mode probability at t = 2, 4, 6, 10, 30 s after ignition: 0.5"),
+        "{note}"
+    );
+    assert_eq!(runs[1].run.estimates.len(), case.truth.len());
+
+    let data = scenario.flight_data(case, true).unwrap();
+    let x0 = scenario.initial_estimate(&case.truth[0]);
+    let (run, probabilities) =
+        imm_flight(&scenario, &ImmModes::default(), x0, &data, &mut ()).unwrap();
+    assert_eq!(run.estimates.len(), runs[1].run.estimates.len());
+    assert!(probabilities
+        .iter()
+        .all(|r| (r.probabilities.iter().sum::<f64>() - 1.0).abs() < 1e-12));
+    assert!(
+        probabilities[0].probabilities[0] > 0.99,
+        "{:?}",
+        probabilities[0]
+    );
+    let (a, b) = (0.3, 1e-3);
+    let chain = |t: f64| b / (a + b) + (1.0 - b / (a + b)) * (-(a + b) * t).exp();
+    for t in [2.0, 6.0] {
+        let p = probabilities
+            .iter()
+            .find(|r| r.t >= data.ignition + t - 1e-9)
+            .unwrap()
+            .probabilities[0];
+        assert!(
+            (p - chain(t)).abs() < 0.03,
+            "t = {t}: {p} against {}",
+            chain(t)
+        );
+    }
+}

@@ -1107,6 +1107,8 @@ cases! {
         &["line 2", "`particle`", "did you mean `particles`?"]);
     config_fixed_lag_not_positive: config_refused(Cmd::Run, "fixed_lag_s = -2.0\n",
         &["fixed_lag_s = -2", "positive and finite"]);
+    config_imm_scale_below_one: config_refused(Cmd::Run, "[imm]\nboost_scale = 0.5\n",
+        &["imm.boost_scale = 0.5", "≥ 1"]);
     config_missing_file: missing_config();
     config_is_a_folder: config_folder();
     config_pad_wait_on_a_log_without_one: pad_wait_on_a_log_without_one();
@@ -1474,6 +1476,36 @@ fn run_smooth_over_the_memory_limit() {
         ],
     );
     assert_nothing_written(&case.out());
+}
+
+#[test]
+fn run_smooth_with_the_particle_filter() {
+    let case = Case::new("run_smooth_with_the_particle_filter");
+    let out = case.run(&with(&RUN, &["--engine", "pf", "--smooth"]));
+    assert_error(&out, 1, &["--smooth", "the pf engine has no smoother"]);
+    assert_nothing_written(&case.out());
+}
+
+/// A scenario's comparison rows (the iterated smoother, the fixed lag) are said to be
+/// compare's, not silently left out of `fusekit run`.
+#[test]
+fn run_says_it_does_not_run_the_comparison_rows() {
+    let case = Case::new("run_says_it_does_not_run_the_comparison_rows");
+    case.write(
+        "rows.toml",
+        "fixed_lag_s = 2.0\n[iterated_smoother]\nmax_iterations = 5\n[imm]\nboost_scale = 10.0\n",
+    );
+    let out = case.run(&with(&RUN, &["--config", "rows.toml"]));
+    assert_ok(&out);
+    for key in ["[iterated_smoother]", "fixed_lag_s", "[imm]"] {
+        assert!(
+            out.stdout.contains(&format!(
+                "note: the scenario's {key} adds a row to `fusekit compare`"
+            )),
+            "{}",
+            out.context()
+        );
+    }
 }
 
 /// The `accepted` column of `innovations_<engine>.csv` in `dir`.

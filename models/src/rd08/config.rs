@@ -28,6 +28,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::ins::{Gps, Ins, InsSpace, GYRO_BIAS, NE, NU, NX};
+use crate::rd08::imm::ImmModes;
 use crate::rd08::pad::PadAlignment;
 use crate::sensors::SensorConfig;
 use crate::toml_config::TomlError;
@@ -157,6 +158,9 @@ pub struct Scenario {
     /// Also smooth each engine's flight with this fixed lag (s) (`None`: not run): at
     /// every step the estimate given the fixes up to a lag later ([`crate::rd08::fixed_lag_flight`]).
     pub fixed_lag_s: Option<f64>,
+    /// Also fly each engine as the two modes of a boost/coast IMM with these settings
+    /// (`[imm]` in a file; `None`: not run; [`crate::rd08::imm`]).
+    pub imm: Option<ImmModes>,
     /// The pre-launch wait on the pad (off by default: the paper's cold start).
     pub pad: PadAlignment,
 }
@@ -190,6 +194,8 @@ fusekit::with_setters!(Scenario {
     with_iterated_smoother => iterated_smoother: Option<IteratedSmoothing>,
     /// Sets [`Scenario::fixed_lag_s`].
     with_fixed_lag_s => fixed_lag_s: Option<f64>,
+    /// Sets [`Scenario::imm`].
+    with_imm => imm: Option<ImmModes>,
     /// Sets [`Scenario::pad`].
     with_pad => pad: PadAlignment,
 });
@@ -211,6 +217,7 @@ impl Default for Scenario {
             smoother: false,
             iterated_smoother: None,
             fixed_lag_s: None,
+            imm: None,
             pad: PadAlignment::default(),
         }
     }
@@ -275,6 +282,9 @@ impl Scenario {
             if !(lag > 0.0 && lag.is_finite()) {
                 return invalid(format!("fixed_lag_s = {lag} must be positive and finite"));
             }
+        }
+        if let Some(modes) = &self.imm {
+            modes.validate().map_err(ScenarioError::Invalid)?;
         }
         if let Some(settings) = &self.iterated_smoother {
             settings

@@ -16,6 +16,7 @@ use nalgebra::SVector;
 use crate::ins::{Gps, Ins, InsSpace, NE, NU, NX, NZ};
 use crate::rd08::case::{CaseError, Rd08Case};
 use crate::rd08::config::{InsEngine, Scenario};
+use crate::rd08::imm::{imm_flight, imm_label, imm_note};
 use crate::rd08::imu::{imu_inputs, last_imu_time};
 use crate::rd08::metrics::{run_metrics, RunMetrics};
 use crate::rd08::pad::{align, check_at_rest, PadReport, Survey};
@@ -203,13 +204,25 @@ fn aligned_filter(
     x0_hat: SVector<f64, NX>,
     data: &FlightData,
 ) -> Result<(InsEngine, PadReport, usize), CaseError> {
+    let mut filter = scenario.build_filter_at(x0_hat, data.start)?;
+    let (pad, first) = on_the_pad(scenario, &mut filter, data)?;
+    Ok((filter, pad, first))
+}
+
+/// Takes `filter` (at `data`'s start) through the pad alignment if `scenario` has one;
+/// returns the pad's report and the index of the first GPS fix of the flight phase. A GPS
+/// log whose times do not increase is refused first.
+pub(crate) fn on_the_pad<F: Filter<NX, NE, NU>>(
+    scenario: &Scenario,
+    filter: &mut F,
+    data: &FlightData,
+) -> Result<(PadReport, usize), CaseError> {
     let fixes = data.gps.unwrap_or(&[]);
     check_fix_times(fixes)?;
-    let mut filter = scenario.build_filter_at(x0_hat, data.start)?;
     let pad = if scenario.pad.duration_s > 0.0 {
         check_at_rest(data.imu, data.start, data.ignition, &data.survey)?;
         align(
-            &mut filter,
+            filter,
             data.imu,
             &scenario.pad,
             &data.survey,
@@ -219,8 +232,7 @@ fn aligned_filter(
     } else {
         PadReport::default()
     };
-    let first = first_flight_fix(scenario, fixes, filter.time());
-    Ok((filter, pad, first))
+    Ok((pad, first_flight_fix(scenario, fixes, filter.time())))
 }
 
 /// The label of `engine`'s fixed-lag run in a comparison: "EKF + GPS + FL 2 s".
@@ -380,7 +392,7 @@ fn check_fix_times(fixes: &[GpsFix]) -> Result<(), CaseError> {
 
 /// `e` with a GPS sample index of the fixes from `first` on made an index into the whole
 /// log, so that an error names the fix the user can find.
-fn index_in_log(mut e: CaseError, first: usize) -> CaseError {
+pub(crate) fn index_in_log(mut e: CaseError, first: usize) -> CaseError {
     let error = match &mut e {
         CaseError::Run(error) | CaseError::Stopped { source: error, .. } => error,
         _ => return e,
@@ -495,7 +507,8 @@ impl Scenario {
     /// The comparison the RD-08 example and the `fusekit compare` command print: each of
     /// `engines` with GPS (labelled e.g. "EKF + GPS"), followed by its smoothed pass
     /// ("EKF + GPS + RTS", "UKF + GPS + URTS") when [`Scenario::smoother`] is on and its
-    /// fixed-lag pass ("EKF + GPS + FL 2 s") when [`Scenario::fixed_lag_s`] is set — and,
+    /// fixed-lag pass ("EKF + GPS + FL 2 s") when [`Scenario::fixed_lag_s`] is set, its
+    /// boost/coast IMM ("EKF + GPS + IMM") when [`Scenario::imm`] is set — and,
     /// after the first engine's, the iterated smoother's ("GPS + IEKS", from that engine's
     /// estimate at the flight's start) when [`Scenario::iterated_smoother`] is set — then
     /// the first engine unaided ("INS only"), all from the same initial estimate on the
@@ -576,6 +589,25 @@ impl Scenario {
                     observer,
                 )?;
                 out.push(named(label, lagged));
+            }
+            if let Some(modes) = &self.imm {
+                let label = imm_label(engine);
+                observer.started(&label, t0, t1);
+                let data = scenario.flight_data(case, true)?;
+                let x0 = case
+                    .truth
+                    .first()
+                    .ok_or(CaseError::Sensors(SensorError::EmptyTruth))?;
+                let (run, probabilities) = imm_flight(
+                    &scenario,
+                    modes,
+                    scenario.initial_estimate(x0),
+                    &data,
+                    observer,
+                )?;
+                let mut row = named(label, run);
+                row.note = Some(imm_note(&probabilities, data.ignition));
+                out.push(row);
             }
             out.extend(iterated.map(|r| named(ITERATED_LABEL.to_string(), r)));
         }

@@ -10,6 +10,7 @@
 pub mod case;
 pub mod config;
 pub mod flight;
+pub mod imm;
 pub mod imu;
 pub mod metrics;
 #[cfg(feature = "cli")]

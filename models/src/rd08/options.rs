@@ -42,6 +42,11 @@ pub struct CompareOptions {
     /// "EKF + GPS + FL 2 s" [scenario default: `fixed_lag_s`].
     #[arg(long, value_name = "SECONDS")]
     pub fixed_lag: Option<f64>,
+    /// Also fly each engine as the two modes of a boost/coast IMM (the accelerometer's σ
+    /// and 30× it, leaving the boost at 0.3/s); its rows are "EKF + GPS + IMM", the boost
+    /// mode's probability beneath the table [scenario default: `[imm]` if the file has one].
+    #[arg(long)]
+    pub imm: bool,
     /// Which process-noise variant of eq. 29 the filters use [scenario default: consistent].
     #[arg(long, value_enum)]
     pub q: Option<QChoice>,
@@ -118,6 +123,9 @@ impl CompareOptions {
         }
         if let Some(rule) = self.sigma_points {
             scenario.sigma_points = rule.points();
+        }
+        if self.imm && scenario.imm.is_none() {
+            scenario.imm = Some(crate::rd08::imm::ImmModes::default());
         }
         if let Some(lag) = self.fixed_lag {
             scenario.fixed_lag_s = Some(lag);
@@ -254,6 +262,7 @@ mod tests {
             "--no-zero-rate",
             "--fixed-lag",
             "1.5",
+            "--imm",
         ])
         .unwrap();
         let mut s = Scenario::default();
@@ -270,6 +279,7 @@ mod tests {
         assert_eq!((s.pad.duration_s, s.pad.attitude_sigma_deg), (30.0, 0.5));
         assert!(!s.pad.zero_rate);
         assert_eq!(s.fixed_lag_s, Some(1.5));
+        assert_eq!(s.imm, Some(crate::rd08::imm::ImmModes::default()));
     }
 
     #[test]
@@ -279,13 +289,19 @@ mod tests {
             .with_smoother(true)
             .with_iterated_smoother(Some(
                 fusekit::run::IteratedSmoothing::default().with_tolerance(0.5),
+            ))
+            .with_imm(Some(
+                crate::rd08::imm::ImmModes::default().with_boost_scale(10.0),
             ));
         let mut s = base.clone();
         parse(&[]).unwrap().apply(&mut s).unwrap();
         assert_eq!(s, base);
-        // `--iterated` keeps the file's settings.
+        // `--iterated` and `--imm` keep the file's settings.
         let mut s = base.clone();
-        parse(&["--iterated"]).unwrap().apply(&mut s).unwrap();
+        parse(&["--iterated", "--imm"])
+            .unwrap()
+            .apply(&mut s)
+            .unwrap();
         assert_eq!(s, base);
     }
 

@@ -26,7 +26,7 @@ use crate::{positive, stage_scenario, Common, Result, SCENARIO_FILE};
 pub struct RunArgs {
     #[command(flatten)]
     logs: LogArgs,
-    /// Engine (overrides the config's `engine`): ekf, eskf, ukf, iekf or ieskf.
+    /// Engine (overrides the config's `engine`): ekf, eskf, ukf, iekf, ieskf, srukf or pf.
     #[arg(long)]
     engine: Option<EngineKind>,
     /// Also run the fixed-interval smoother (RTS; unscented RTS for the UKF).
@@ -133,6 +133,24 @@ pub fn run(args: &RunArgs, console: &mut Console) -> Result<Vec<PathBuf>> {
         s.smoother |= args.smooth;
     })?;
     let name = scenario.engine.name();
+    if scenario.smoother && !scenario.engine.has_smoother() {
+        return Err(format!(
+            "--smooth (or `smoother = true` in the scenario): the {name} engine has no smoother"
+        )
+        .into());
+    }
+    // The comparison's extra rows: said, not dropped silently.
+    for (set, key) in [
+        (scenario.iterated_smoother.is_some(), "[iterated_smoother]"),
+        (scenario.fixed_lag_s.is_some(), "fixed_lag_s"),
+        (scenario.imm.is_some(), "[imm]"),
+    ] {
+        if set {
+            console.line(format_args!(
+                "note: the scenario's {key} adds a row to `fusekit compare`; `fusekit run` does not run it"
+            ));
+        }
+    }
     let mut inputs = args.logs.inputs();
     inputs.extend(args.initial.as_deref());
     let names = run_outputs(name);
