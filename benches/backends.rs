@@ -10,7 +10,8 @@
 //!   filtered by the EKF and by the UKF (and, unrecorded, by the ESKF, the iterated EKFs,
 //!   the square-root UKF and the particle filter, whose 1 000 particles propagate on
 //!   rayon's pool), and smoothed — the error-state RTS (`eskf_rts`, filter and smoother),
-//!   the fixed-lag smoother's every estimate 2 s late (`eskf_fixed_lag_2s`) and the
+//!   the fixed-lag smoother's every estimate 2 s late (`eskf_fixed_lag_2s`), the
+//!   boost/coast IMM over two error-state EKFs (`eskf_imm`) and the
 //!   iterated smoother to convergence (`ieks`) — on one thread otherwise, through the runner
 //!   (`run_flight`) with every estimate recorded (`Recording::Every(1)`) and with the final
 //!   one only (`Recording::Final`: the filtering alone), beside a hand-written loop making
@@ -36,6 +37,7 @@ use fusekit::{
 };
 use fusekit_models::ins::{Gps, Ins, NE, NU, NX, NZ};
 use fusekit_models::rd08::flight::gps_vector;
+use fusekit_models::rd08::imm::{imm_flight, ImmModes};
 use fusekit_models::rd08::imu::imu_input;
 use fusekit_models::rd08::{
     fixed_lag_flight, iterated_flight, run_flight, smooth_flight, InsEngine, Rd08Case, Scenario,
@@ -394,6 +396,11 @@ fn rd08_flight(c: &mut Criterion, ins: &Ins16) {
     let x0 = eskf.initial_estimate(&ins.case.truth[0]);
     g.bench_function(BenchmarkId::new("eskf_fixed_lag_2s", &label), |b| {
         b.iter(|| fixed_lag_flight(&eskf, 2.0, x0, &data, &mut ()).unwrap())
+    });
+    // The boost/coast IMM over two ESKFs, every step recorded.
+    let modes = ImmModes::default();
+    g.bench_function(BenchmarkId::new("eskf_imm", &label), |b| {
+        b.iter(|| imm_flight(&eskf, &modes, x0, &data, &mut ()).unwrap())
     });
     let grid = flight(EngineKind::Eskf, Recording::Every(1)).estimates;
     let settings = IteratedSmoothing::default();
