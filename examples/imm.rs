@@ -44,7 +44,6 @@ fn main() {
     }
 }
 
-/// The error-state EKF with the accelerometer's variance scaled by `scale²`.
 /// One mode alone (the accelerometer's σ × `scale`) with GPS, scored.
 fn fly_mode(scenario: &Scenario, case: &Rd08Case, scale: f64) -> Result<RunMetrics> {
     let data = scenario.flight_data(case, true)?;

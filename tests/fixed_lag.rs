@@ -185,3 +185,40 @@ fn the_recorder_keeps_at_every_step_the_estimate_given_a_lag_of_measurements() {
         }
     }
 }
+
+/// A failed step leaves the recorder as it was: a run with a refused predict (a non-finite
+/// input) before every step — trims included, each followed by a fix at the same time —
+/// and a refused update (a non-finite fix) before every fix keeps the same estimates, bit
+/// for bit, as the run without them.
+#[test]
+fn a_failed_step_leaves_the_recorder_as_it_was() {
+    use fusekit::engine::FixedLagRecorder;
+    let recorder = || {
+        FixedLagRecorder::new(
+            FixedLag::new(builder().build(EngineKind::Eskf).unwrap(), LAG).unwrap(),
+        )
+    };
+    let (mut clean, mut hit) = (recorder(), recorder());
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut noise = || -> f64 { StandardNormal.sample(&mut rng) };
+    for k in 0..120 {
+        // The refused predict first, then a fix at the same time: what a refused trim kept
+        // early would miss.
+        assert!(hit.predict(&Vector1::new(f64::NAN), DT).is_err());
+        if k % 2 == 0 && !(40..70).contains(&k) {
+            let z = Vector1::new(k as f64 * DT + 0.3 * noise());
+            assert!(hit.update(&POSITION, &Vector1::new(f64::NAN)).is_err());
+            clean.update(&POSITION, &z).unwrap();
+            hit.update(&POSITION, &z).unwrap();
+        }
+        let u = Vector1::new(0.2 * noise());
+        clean.predict(&u, DT).unwrap();
+        hit.predict(&u, DT).unwrap();
+    }
+    let (clean, hit) = (clean.finish().unwrap(), hit.finish().unwrap());
+    assert_eq!(clean.len(), 121);
+    assert_eq!(
+        clean.iter().map(bits).collect::<Vec<_>>(),
+        hit.iter().map(bits).collect::<Vec<_>>()
+    );
+}

@@ -196,3 +196,35 @@ fn a_gps_fix_stamped_before_its_predecessor_is_refused_with_its_place() {
     // The log as simulated flies.
     assert!(aligned.run(&case, true).is_ok());
 }
+
+/// After a pad wait the comparison's fixed-lag and IMM rows start from the same alignment
+/// as the filter's row: the pad is flown once per row with the sensor's noise (the IMM's
+/// boost mode starts from the coast mode's alignment at ignition, not from an alignment of
+/// its own with an inflated accelerometer σ), so their pad reports are the filter's.
+#[test]
+fn the_fixed_lag_and_imm_rows_start_from_the_filters_alignment() {
+    use fusekit::EngineKind;
+    let mut aligned = scenario(3.0)
+        .with_engine(EngineKind::Eskf)
+        .with_fixed_lag_s(Some(1.0))
+        .with_imm(Some(fusekit_models::rd08::imm::ImmModes::default()));
+    aligned.pad.duration_s = 5.0;
+    let case = aligned.sense(flight(aligned.duration_s).clone()).unwrap();
+    let runs = aligned.compare(&case, &[EngineKind::Eskf], &mut ()).unwrap();
+    let labels: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
+    assert_eq!(
+        labels,
+        ["ESKF + GPS", "ESKF + GPS + FL 1 s", "ESKF + GPS + IMM", "INS only"]
+    );
+    assert!(runs[0].run.pad.updates > 0);
+    for row in &runs[1..3] {
+        assert_eq!(row.run.pad, runs[0].run.pad, "{}", row.label);
+        assert_eq!(row.run.gps_unused, runs[0].run.gps_unused, "{}", row.label);
+        assert_eq!(row.run.estimates.len(), runs[0].run.estimates.len());
+    }
+    // At ignition the IMM (all its weight on the boost mode) holds the filter's alignment.
+    let (filter, imm) = (&runs[0].run.estimates[0], &runs[2].run.estimates[0]);
+    assert_eq!(filter.t, imm.t);
+    let off = (filter.x - imm.x).amax();
+    assert!(off < 1e-12, "IMM at ignition off the filter's alignment by {off:e}");
+}

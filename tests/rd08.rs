@@ -299,6 +299,23 @@ fn the_particle_filter_runs_by_name_in_the_comparison() {
     assert!(runs
         .iter()
         .all(|r| r.label == "PF + GPS" || r.note.is_none()));
+    // The scenario's gate reaches the particle filter unless `[particle]` sets its own.
+    let gated = |particle: ParticleConfig| {
+        let s = scenario
+            .clone()
+            .with_engine(EngineKind::Particle)
+            .with_particle(particle)
+            .with_filter(fusekit::KalmanConfig::default().with_gate_probability(Some(0.99)));
+        match s.build_filter_at(case.truth[0], 0.0).unwrap() {
+            fusekit::Engine::Particle(f) => f.config().gate_probability,
+            _ => unreachable!("built as the particle filter"),
+        }
+    };
+    assert_eq!(gated(ParticleConfig::default()), Some(0.99));
+    assert_eq!(
+        gated(ParticleConfig::default().with_gate_probability(Some(0.5))),
+        Some(0.5)
+    );
 
     let final_bits = |s: &Scenario| {
         let (run, _) = s
@@ -312,9 +329,14 @@ fn the_particle_filter_runs_by_name_in_the_comparison() {
         final_bits(&scenario),
         pf.run.estimates.last().unwrap().x.map(f64::to_bits)
     );
+    // The same sensors, other particles: the draws follow the particle seed, and the run's
+    // seed enters it too.
+    let other_draws = scenario
+        .clone()
+        .with_particle(scenario.particle.with_seed(1));
+    assert_ne!(final_bits(&scenario), final_bits(&other_draws));
     let other_run = scenario.clone().with_seed(scenario.seed + 1);
     assert_ne!(scenario.particle_seed(), other_run.particle_seed());
-    assert_ne!(final_bits(&scenario), final_bits(&other_run));
 }
 
 /// The fixed-lag row of the comparison: the ESKF's estimate at every step given the fixes
@@ -418,7 +440,7 @@ fn the_imm_row_weighs_boost_and_coast_and_says_how() {
             .unwrap()
             .probabilities[0];
         assert!(
-            (p - chain(t)).abs() < 0.03,
+            (p - chain(t)).abs() < 0.01,
             "t = {t}: {p} against {}",
             chain(t)
         );

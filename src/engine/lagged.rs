@@ -16,7 +16,7 @@ use crate::model::MeasurementModel;
 /// Between two measurements nothing new is learnt, so the estimate at `τ` given every
 /// measurement up to `τ + lag` is the window's smoothed estimate just before the first
 /// measurement after `τ + lag`: the recorder smooths the window once per measurement time
-/// (and before the window is trimmed), keeping the estimates it has become final for —
+/// (and before the window is trimmed), keeping the estimates that have become final —
 /// one backward pass over one to two lags per measurement, memory bounded by the lag plus
 /// the estimates kept ([`FixedLagRecorder::take`] drains them). The last lag of the run has
 /// no later measurements: [`FixedLagRecorder::finish`] gives it the fixed-interval
@@ -60,6 +60,8 @@ pub struct FixedLagRecorder<F, const N: usize, const D: usize> {
     kept: Vec<SmoothedEstimate<N, D>>,
     /// The time of the last estimate kept.
     kept_to: f64,
+    /// The last time the window was smoothed for (estimates before it are kept).
+    smoothed_for: f64,
 }
 
 impl<F, const N: usize, const D: usize> FixedLagRecorder<F, N, D> {
@@ -69,6 +71,7 @@ impl<F, const N: usize, const D: usize> FixedLagRecorder<F, N, D> {
             smoother,
             kept: Vec::new(),
             kept_to: f64::NEG_INFINITY,
+            smoothed_for: f64::NEG_INFINITY,
         }
     }
 
@@ -82,31 +85,42 @@ impl<F, const N: usize, const D: usize> FixedLagRecorder<F, N, D> {
         std::mem::take(&mut self.kept)
     }
 
-    /// Keeps the window's smoothed estimates before `until` (those no later measurement can
-    /// change, all measurements so far being before `until + lag`).
-    fn keep_before<const U: usize>(&mut self, until: f64) -> Result<()>
+    /// The window's smoothed estimates before `until` not kept yet (those no later
+    /// measurement can change, all measurements so far being before `until + lag`): none
+    /// when the window was already smoothed for `until` or later.
+    fn final_before<const U: usize>(&self, until: f64) -> Result<Vec<SmoothedEstimate<N, D>>>
     where
         F: Filter<N, D, U> + Smoother<N, D>,
     {
         let tol = tolerance(self.smoother.lag(), until);
-        // Nothing new is final (a fix at the record's start has nothing before it).
-        if until - tol <= self.kept_to || until - tol <= self.smoother.begun() {
-            return Ok(());
+        // Nothing new is final (a fix at the record's start has nothing before it; more
+        // fixes at one time find nothing after the first).
+        if until <= self.smoothed_for || until - tol <= self.smoother.begun() {
+            return Ok(Vec::new());
         }
-        let window = self.smoother.window()?;
-        let fresh = window
+        let kept_to = self.kept_to;
+        Ok(self
+            .smoother
+            .window()?
             .into_iter()
-            .filter(|e| e.t > self.kept_to && e.t < until - tol);
-        let before = self.kept.len();
-        self.kept.extend(fresh);
-        if let Some(last) = self.kept[before..].last() {
+            .filter(|e| e.t > kept_to && e.t < until - tol)
+            .collect())
+    }
+
+    /// Keeps `fresh` (from [`FixedLagRecorder::final_before`] `until`), once the step it
+    /// was computed for has succeeded: a failed step leaves the recorder as it was.
+    fn keep(&mut self, fresh: Vec<SmoothedEstimate<N, D>>, until: f64) {
+        if let Some(last) = fresh.last() {
             self.kept_to = last.t;
         }
-        Ok(())
+        self.smoothed_for = self.smoothed_for.max(until);
+        self.kept.extend(fresh);
     }
 
     /// The estimates not yet taken, with the run's last lag smoothed by every measurement
-    /// (the fixed-interval smoother's estimates there).
+    /// (the fixed-interval smoother's estimates there). Like [`Smoother::smooth`] they
+    /// include the split points of predicts to measurement stamps between input samples
+    /// ([`crate::run::on_grid`] leaves those out).
     ///
     /// Errors: the smoother's ([`crate::FilterError::IllConditioned`], …).
     pub fn finish<const U: usize>(mut self) -> Result<Vec<SmoothedEstimate<N, D>>>
@@ -134,10 +148,14 @@ where
     /// measured since the last measurement, so those estimates are final).
     fn predict(&mut self, u: &SVector<f64, U>, dt: f64) -> Result<()> {
         let next = self.time() + dt;
-        if self.smoother.trims_at(next) {
-            self.keep_before(next - self.smoother.lag())?;
+        if !self.smoother.trims_at(next) {
+            return self.smoother.predict(u, dt);
         }
-        self.smoother.predict(u, dt)
+        let until = next - self.smoother.lag();
+        let fresh = self.final_before(until)?;
+        self.smoother.predict(u, dt)?;
+        self.keep(fresh, until);
+        Ok(())
     }
 
     /// Keeps the estimates before `t − lag` first: their measurements are all in.
@@ -150,8 +168,11 @@ where
     where
         H: MeasurementModel<N, M>,
     {
-        self.keep_before(self.time() - self.smoother.lag())?;
-        self.smoother.update_gated(model, z, gate)
+        let until = self.time() - self.smoother.lag();
+        let fresh = self.final_before(until)?;
+        let innovation = self.smoother.update_gated(model, z, gate)?;
+        self.keep(fresh, until);
+        Ok(innovation)
     }
 
     fn estimate(&self) -> SVector<f64, N> {

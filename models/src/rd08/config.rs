@@ -143,7 +143,9 @@ pub struct Scenario {
     pub cholesky_repair: CholeskyRepair,
     /// The particle filter's settings (used when `engine = "pf"`; `[particle]` in a file).
     /// Its draws are seeded by [`ParticleConfig::seed`] and [`Scenario::seed`] together
-    /// ([`Scenario::particle_seed`]), so each run of a campaign draws its own particles.
+    /// ([`Scenario::particle_seed`]), so each run of a campaign draws its own particles;
+    /// its gate is its own [`ParticleConfig::gate_probability`], or [`Scenario::filter`]'s
+    /// when that is unset.
     pub particle: ParticleConfig,
     /// Also run the fixed-interval smoother (RTS; unscented RTS for the UKF) over the run.
     /// It keeps every predict step in memory (6.4 kB a step for the EKF's 16-state chart,
@@ -401,7 +403,15 @@ impl Scenario {
             .config(self.kalman_config())
             .sigma_points(self.sigma_points)
             .repair(self.cholesky_repair)
-            .particle_config(self.particle.with_seed(self.particle_seed()))
+            .particle_config(
+                self.particle
+                    .with_seed(self.particle_seed())
+                    .with_gate_probability(
+                        self.particle
+                            .gate_probability
+                            .or(self.kalman_config().gate_probability),
+                    ),
+            )
             .smoothing(self.smoother && self.engine.has_smoother())
     }
 

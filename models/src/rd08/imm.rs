@@ -7,11 +7,11 @@
 
 use fusekit::engine::{Imm, ModeProbabilities};
 use fusekit::run::Recording;
-use fusekit::EngineKind;
+use fusekit::{EngineKind, Filter, ProcessNoise};
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
-use crate::ins::{InsSpace, NX};
+use crate::ins::{InsSpace, NE, NU, NX};
 use crate::rd08::case::CaseError;
 use crate::rd08::config::{InsEngine, Scenario};
 use crate::rd08::flight::{
@@ -103,6 +103,17 @@ pub fn imm_note(probabilities: &[ModeProbabilities], ignition: f64) -> String {
     )
 }
 
+/// `scenario`'s process noise with the accelerometer's σ × `scale`.
+fn scaled_noise(scenario: &Scenario, scale: f64) -> ProcessNoise<NU, NE> {
+    let mut noise = scenario.process_noise();
+    if let Some(w) = noise.input.as_mut() {
+        for i in 3..6 {
+            w[(i, i)] *= scale * scale;
+        }
+    }
+    noise
+}
+
 /// One mode: `scenario`'s engine at `x̂₀` with the accelerometer's σ × `scale` in its
 /// process noise, through the pad alignment if the scenario has one (no smoothing record);
 /// with the pad's report and the index of the first GPS fix of the flight phase.
@@ -112,25 +123,20 @@ pub fn mode_filter(
     x0_hat: SVector<f64, NX>,
     data: &FlightData,
 ) -> Result<(InsEngine, (PadReport, usize)), CaseError> {
-    let mut noise = scenario.process_noise();
-    if let Some(w) = noise.input.as_mut() {
-        for i in 3..6 {
-            w[(i, i)] *= scale * scale;
-        }
-    }
     let mut filter = scenario
         .builder(x0_hat, data.start)
-        .noise(noise)
+        .noise(scaled_noise(scenario, scale))
         .smoothing(false)
         .build(scenario.engine)?;
     let pad = on_the_pad(scenario, &mut filter, data)?;
     Ok((filter, pad))
 }
 
-/// Flies the boost/coast IMM of `scenario`'s engine from `x̂₀` through `data`: each mode
-/// through the pad alignment with its own noise if the scenario has one, then the flight
-/// with GPS from the boost (probability 1 at ignition), every IMU step recorded. Returns
-/// the run and the modes' probabilities at every step.
+/// Flies the boost/coast IMM of `scenario`'s engine from `x̂₀` through `data`: the coast
+/// mode through the pad alignment if the scenario has one, the boost mode from its
+/// estimate at ignition, then the flight with GPS from the boost (probability 1 at
+/// ignition), every IMU step recorded. Returns the run and the modes' probabilities at
+/// every step.
 pub fn imm_flight(
     scenario: &Scenario,
     modes: &ImmModes,
@@ -141,8 +147,20 @@ pub fn imm_flight(
     modes
         .validate()
         .map_err(|what| fusekit::FilterError::InvalidConfig { what })?;
-    let (boost, _) = mode_filter(scenario, modes.boost_scale, x0_hat, data)?;
+    // The pad wait is the coast's (the vehicle at rest); the boost mode starts from its
+    // alignment at ignition, with particles of its own if the engine samples.
     let (coast, (pad, first)) = mode_filter(scenario, 1.0, x0_hat, data)?;
+    let own_draws = scenario
+        .particle
+        .with_seed(scenario.particle.seed.wrapping_add(1));
+    let boost = scenario
+        .clone()
+        .with_particle(own_draws)
+        .builder(coast.estimate(), coast.time())
+        .initial(coast.estimate(), coast.covariance())
+        .noise(scaled_noise(scenario, modes.boost_scale))
+        .smoothing(false)
+        .build(scenario.engine)?;
     let mut imm = Imm::new(
         vec![boost, coast],
         InsSpace::default(),

@@ -117,7 +117,8 @@ pub struct RunMetrics {
     /// Per bias component (gx, gy, gz, ax, ay, az): the time after which its error stays
     /// within 25 % of the true bias magnitude, or `None` if it never settles.
     pub bias_convergence_s: [Option<f64>; 6],
-    /// Time-averaged NEES (15 dof) over the steps where `P` was positive definite.
+    /// Time-averaged NEES (15 dof) over the steps where `P` was positive definite (NaN if
+    /// none was).
     pub mean_nees: f64,
     /// Steps where `P` was singular (a particle cloud collapsed onto one point), which have
     /// no NEES: left out of [`RunMetrics::mean_nees`], counted outside the band.
@@ -180,6 +181,12 @@ pub fn run_metrics(
     let nees: Vec<f64> = series.iter().copied().filter(|v| !v.is_nan()).collect();
     let accepted = run.accepted_nis();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    // No defined step: no mean (NaN), not a perfect 0.
+    let mean_nees = if nees.is_empty() {
+        f64::NAN
+    } else {
+        mean(&nees)
+    };
     RunMetrics {
         velocity: BlockSummary::of(errors.iter().map(|e| e.velocity)),
         position: BlockSummary::of(errors.iter().map(|e| e.position)),
@@ -187,7 +194,7 @@ pub fn run_metrics(
         gyro_bias: BlockSummary::of(errors.iter().map(|e| e.gyro_bias)),
         accel_bias: BlockSummary::of(errors.iter().map(|e| e.accel_bias)),
         bias_convergence_s,
-        mean_nees: mean(&nees),
+        mean_nees,
         nees_singular: series.len() - nees.len(),
         nees_in_bounds: nees.iter().filter(|n| (lo..=hi).contains(*n)).count() as f64
             / series.len().max(1) as f64,
@@ -319,6 +326,17 @@ mod tests {
         assert!((m.mean_nees - 10.0).abs() < 1e-9, "{}", m.mean_nees);
         assert_eq!(m.nees_singular, 1);
         assert_eq!(m.nees_in_bounds, 0.5);
+        // No defined step: no mean, rather than a perfect 0.
+        let run = FilterRun {
+            estimates: vec![estimate(0.0, a, 0.0), estimate(1.0, a, 0.0)],
+            ..FilterRun::default()
+        };
+        let m = run_metrics(&run, &[x0, x0], [1.0; 6]);
+        assert!(
+            m.mean_nees.is_nan() && m.nees_singular == 2,
+            "{}",
+            m.mean_nees
+        );
     }
 
     /// P = 4 I. A velocity error of (2, 0, 0) gives NEES 4/4 = 1 in full and in the

@@ -6,6 +6,7 @@ use clap::Args;
 use fusekit::EngineKind;
 use fusekit_models::io::{self, ReadOptions};
 use fusekit_models::rd08::flight::{aided_label, label_stem, smoothed_label};
+use fusekit_models::rd08::imm::imm_label;
 use fusekit_models::rd08::options::CompareOptions;
 use fusekit_models::rd08::{Rd08Case, ITERATED_LABEL, UNAIDED_LABEL};
 use fusekit_models::report::{
@@ -23,7 +24,11 @@ use crate::{positive, stage_scenario, Common, Result, SCENARIO_FILE};
 fn comparison_outputs(out: &Path) -> Vec<String> {
     let labels = EngineKind::ALL
         .iter()
-        .flat_map(|&e| std::iter::once(aided_label(e)).chain(smoothed_label(e)))
+        .flat_map(|&e| {
+            [aided_label(e), imm_label(e)]
+                .into_iter()
+                .chain(smoothed_label(e))
+        })
         .chain([UNAIDED_LABEL.to_string(), ITERATED_LABEL.to_string()]);
     let mut names: Vec<String> = labels.flat_map(|l| run_files(&label_stem(&l))).collect();
     let fixed_lag = |name: &str| {
