@@ -210,11 +210,18 @@ fn the_fixed_lag_and_imm_rows_start_from_the_filters_alignment() {
         .with_imm(Some(fusekit_models::rd08::imm::ImmModes::default()));
     aligned.pad.duration_s = 5.0;
     let case = aligned.sense(flight(aligned.duration_s).clone()).unwrap();
-    let runs = aligned.compare(&case, &[EngineKind::Eskf], &mut ()).unwrap();
+    let runs = aligned
+        .compare(&case, &[EngineKind::Eskf], &mut ())
+        .unwrap();
     let labels: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
     assert_eq!(
         labels,
-        ["ESKF + GPS", "ESKF + GPS + FL 1 s", "ESKF + GPS + IMM", "INS only"]
+        [
+            "ESKF + GPS",
+            "ESKF + GPS + FL 1 s",
+            "ESKF + GPS + IMM",
+            "INS only"
+        ]
     );
     assert!(runs[0].run.pad.updates > 0);
     for row in &runs[1..3] {
@@ -226,5 +233,8 @@ fn the_fixed_lag_and_imm_rows_start_from_the_filters_alignment() {
     let (filter, imm) = (&runs[0].run.estimates[0], &runs[2].run.estimates[0]);
     assert_eq!(filter.t, imm.t);
     let off = (filter.x - imm.x).amax();
-    assert!(off < 1e-12, "IMM at ignition off the filter's alignment by {off:e}");
+    assert!(
+        off < 1e-12,
+        "IMM at ignition off the filter's alignment by {off:e}"
+    );
 }

@@ -524,14 +524,21 @@ impl StepAverage {
             .zip(&count)
             .map(|(&s, &n)| if n > 0 { s / n as f64 } else { f64::NAN })
             .collect();
+        // The bounds depend on the step's count alone, which is the same at nearly every
+        // step: one quantile pair per distinct count (each costs an inverse gamma CDF).
+        let mut by_count: Vec<(usize, (f64, f64))> = Vec::new();
         let bounds: Vec<(f64, f64)> = count
             .iter()
             .map(|&n| {
-                if n > 0 {
-                    chi2_mean_bounds(confidence, dof, n)
-                } else {
-                    (f64::NAN, f64::NAN)
+                if n == 0 {
+                    return (f64::NAN, f64::NAN);
                 }
+                if let Some(&(_, b)) = by_count.iter().find(|(m, _)| *m == n) {
+                    return b;
+                }
+                let b = chi2_mean_bounds(confidence, dof, n);
+                by_count.push((n, b));
+                b
             })
             .collect();
 
@@ -986,6 +993,23 @@ mod tests {
         assert_eq!(a.time_average, 2.0);
         assert_eq!(a.fraction_inside, 1.0);
         assert_eq!(a.inside(2), None);
+    }
+
+    /// The per-step bounds are those of each step's own count, also when counts alternate
+    /// (each distinct count's pair is computed once and reused).
+    #[test]
+    fn per_step_bounds_follow_each_steps_count() {
+        let nan = f64::NAN;
+        let nees = [
+            vec![1.0, 2.0, 1.0, nan, 1.0],
+            vec![3.0, nan, 2.0, nan, 4.0],
+            vec![2.0, nan, 5.0, 1.0, nan],
+        ];
+        let a = Anees::new(&nees, 3, 0.95).unwrap();
+        assert_eq!(a.count, [3, 1, 3, 1, 2]);
+        for (k, &n) in a.count.iter().enumerate() {
+            assert_eq!(a.bounds[k], chi2_mean_bounds(0.95, 3, n), "step {k}");
+        }
     }
 
     #[test]
