@@ -573,38 +573,23 @@ impl Scenario {
             });
             let smoothed = smoothed.zip(smoothed_label(engine));
             out.extend(smoothed.map(|(s, label)| named(label, s)));
+            // The extra rows fly the same data from the same initial estimate.
+            let data = scenario.flight_data(case, true)?;
+            let x0_hat = scenario.initial_estimate(
+                case.truth
+                    .first()
+                    .ok_or(CaseError::Sensors(SensorError::EmptyTruth))?,
+            );
             if let (Some(lag), true) = (self.fixed_lag_s, engine.has_smoother()) {
                 let label = fixed_lag_label(engine, lag);
                 observer.started(&label, t0, t1);
-                let data = scenario.flight_data(case, true)?;
-                let x0 = case
-                    .truth
-                    .first()
-                    .ok_or(CaseError::Sensors(SensorError::EmptyTruth))?;
-                let lagged = fixed_lag_flight(
-                    &scenario,
-                    lag,
-                    scenario.initial_estimate(x0),
-                    &data,
-                    observer,
-                )?;
+                let lagged = fixed_lag_flight(&scenario, lag, x0_hat, &data, observer)?;
                 out.push(named(label, lagged));
             }
             if let Some(modes) = &self.imm {
                 let label = imm_label(engine);
                 observer.started(&label, t0, t1);
-                let data = scenario.flight_data(case, true)?;
-                let x0 = case
-                    .truth
-                    .first()
-                    .ok_or(CaseError::Sensors(SensorError::EmptyTruth))?;
-                let (run, probabilities) = imm_flight(
-                    &scenario,
-                    modes,
-                    scenario.initial_estimate(x0),
-                    &data,
-                    observer,
-                )?;
+                let (run, probabilities) = imm_flight(&scenario, modes, x0_hat, &data, observer)?;
                 let mut row = named(label, run);
                 row.note = Some(imm_note(&probabilities, data.ignition));
                 out.push(row);
