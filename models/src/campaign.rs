@@ -2,9 +2,11 @@
 //!
 //! One flight (the truth does not change), `N` sensor realisations and initial-estimate
 //! draws (run `i` uses seed `base_seed + i` for both), every engine and smoother of
-//! [`Scenario::compare`] on each. A run keeps only what the reducers need — its
-//! [`RunMetrics`], its NEES series and its accepted NIS values — so a campaign of hundreds
-//! of runs fits in memory.
+//! [`Scenario::compare`] on each. Each run's rows are added to running sums ([`RowSums`]) in
+//! run order as the runs complete ([`MonteCarlo::fold_observed`]) and then dropped, so the
+//! campaign's memory holds one chunk of runs and the sums — per-step NEES sums on the common
+//! grid, pooled NIS sums, and a few scalars per run for the medians — whatever the number
+//! of runs. Adding in run order keeps the result independent of the number of threads.
 //!
 //! Reductions per row (engine, smoother, unaided INS):
 //! - RMS errors over runs and time: `sqrt(mean over runs of RMS²)` (every run has the same
@@ -17,7 +19,7 @@
 //! - cost: the median over runs of the time per IMU step and per GPS update.
 
 use fusekit::montecarlo::{
-    Anees, CampaignObserver, MonteCarlo, PooledAnis, ReduceError, RunIndex, DEFAULT_CONFIDENCE,
+    CampaignObserver, MonteCarlo, PooledSums, ReduceError, RunIndex, StepSums, DEFAULT_CONFIDENCE,
 };
 use serde::Serialize;
 
@@ -109,6 +111,16 @@ pub enum CampaignError {
         /// Its error.
         error: String,
     },
+    /// A run's rows are not the first successful run's.
+    #[error("the run of seed {seed} has the rows [{found}], the first run [{expected}]")]
+    Rows {
+        /// The run's seed.
+        seed: u64,
+        /// The first successful run's row labels.
+        expected: String,
+        /// This run's.
+        found: String,
+    },
     /// A reducer refused its input.
     #[error("reducing row `{label}`: {source}")]
     Reduce {
@@ -130,113 +142,217 @@ pub fn run_campaign<O: CampaignObserver + ?Sized>(
     mc: &MonteCarlo,
     observer: &O,
 ) -> Result<CampaignReport, CampaignError> {
-    let campaign = mc.run_observed(observer, |run: RunIndex| -> Result<_, CaseError> {
-        let s = Scenario {
-            seed: run.seed,
-            ..scenario.clone()
-        };
-        let case = s.sense(flight.clone())?;
-        let rows = s.compare(&case, engines, &mut ())?;
-        Ok(rows
-            .into_iter()
-            .map(|r| RowSample {
-                nis: r.run.accepted_nis(),
-                label: r.label,
-                metrics: r.metrics,
-            })
-            .collect::<Vec<_>>())
-    });
-    let failures: Vec<(u64, String)> = campaign
-        .failures()
-        .map(|(run, e)| (run.seed, e.to_string()))
-        .collect();
-    let samples: Vec<&Vec<RowSample>> = campaign.successes().map(|(_, r)| r).collect();
-    let Some(first) = samples.first() else {
+    let folded = mc.fold_observed(
+        observer,
+        Sums::default(),
+        |run: RunIndex| -> Result<_, CaseError> {
+            let s = Scenario {
+                seed: run.seed,
+                ..scenario.clone()
+            };
+            let case = s.sense(flight.clone())?;
+            let rows = s.compare(&case, engines, &mut ())?;
+            Ok(rows
+                .into_iter()
+                .map(|r| RowSample {
+                    nis: r.run.accepted_nis(),
+                    label: r.label,
+                    metrics: r.metrics,
+                })
+                .collect::<Vec<_>>())
+        },
+        |sums, run| match &run.result {
+            Err(e) => sums.failures.push((run.run.seed, e.to_string())),
+            Ok(rows) => sums.add(run.run.seed, rows),
+        },
+    );
+    let Sums {
+        rows,
+        failures,
+        error,
+    } = folded.value;
+    if let Some(error) = error {
+        return Err(error);
+    }
+    if rows.is_empty() {
         let (seed, error) = failures.first().cloned().unwrap_or_default();
         return Err(CampaignError::AllFailed {
             runs: mc.runs,
             seed,
             error,
         });
-    };
-    let rows = (0..first.len())
-        .map(|j| reduce_row(&samples.iter().map(|r| &r[j]).collect::<Vec<_>>()))
+    }
+    let rows = rows
+        .iter()
+        .map(RowSums::reduce)
         .collect::<Result<Vec<_>, _>>()?;
     Ok(CampaignReport {
         runs: mc.runs,
         failed: failures.len(),
         failures,
-        threads: campaign.threads,
-        wall_time_s: campaign.wall_time.as_secs_f64(),
+        threads: folded.threads,
+        wall_time_s: folded.wall_time.as_secs_f64(),
         rows,
     })
 }
 
-/// Reduces one row over the runs (all samples of the same label).
+/// The campaign's running state: one [`RowSums`] per row, the failed runs, and the first
+/// error that stops the reduction.
+#[derive(Debug, Default)]
+struct Sums {
+    rows: Vec<RowSums>,
+    failures: Vec<(u64, String)>,
+    error: Option<CampaignError>,
+}
+
+impl Sums {
+    /// Adds run `seed`'s rows; the first successful run sets the rows' labels and order.
+    fn add(&mut self, seed: u64, rows: &[RowSample]) {
+        if self.error.is_some() {
+            return;
+        }
+        if self.rows.is_empty() {
+            self.rows = rows.iter().map(|r| RowSums::new(&r.label)).collect();
+        }
+        let labels = |rows: &mut dyn Iterator<Item = &str>| rows.collect::<Vec<_>>().join(", ");
+        if rows.len() != self.rows.len()
+            || rows.iter().zip(&self.rows).any(|(r, s)| r.label != s.label)
+        {
+            self.error = Some(CampaignError::Rows {
+                seed,
+                expected: labels(&mut self.rows.iter().map(|s| s.label.as_str())),
+                found: labels(&mut rows.iter().map(|r| r.label.as_str())),
+            });
+            return;
+        }
+        for (sums, sample) in self.rows.iter_mut().zip(rows) {
+            if let Err(e) = sums.add(sample) {
+                self.error = Some(e);
+                return;
+            }
+        }
+    }
+}
+
+/// One row's sums over the runs added so far, in run order: what its [`CampaignRow`] is
+/// reduced from. Its memory is the per-step NEES sums of the common grid and, for the
+/// medians, a few values per run.
+#[derive(Debug, Clone)]
+pub struct RowSums {
+    label: String,
+    runs: usize,
+    /// Σ RMS² of the velocity, position and attitude error norms.
+    squares: [f64; 3],
+    settled: [Vec<f64>; 6],
+    nees: StepSums,
+    nis: PooledSums,
+    block_nees: [f64; 5],
+    rejected: usize,
+    step_s: Vec<f64>,
+    update_s: Vec<f64>,
+}
+
+impl RowSums {
+    /// No runs yet of the row `label`.
+    pub fn new(label: &str) -> Self {
+        Self {
+            label: label.to_string(),
+            runs: 0,
+            squares: [0.0; 3],
+            settled: Default::default(),
+            nees: StepSums::new(),
+            nis: PooledSums::new(),
+            block_nees: [0.0; 5],
+            rejected: 0,
+            step_s: Vec::new(),
+            update_s: Vec::new(),
+        }
+    }
+
+    /// Adds one run's sample of the row.
+    ///
+    /// Errors: [`CampaignError::Reduce`] for a NEES series on another grid (nothing is
+    /// added).
+    pub fn add(&mut self, sample: &RowSample) -> Result<(), CampaignError> {
+        let m = &sample.metrics;
+        self.nees
+            .add(&m.nees)
+            .map_err(|source| CampaignError::Reduce {
+                label: self.label.clone(),
+                source,
+            })?;
+        self.nis.add(&sample.nis);
+        let norms = [
+            m.velocity.rms_norm(),
+            m.position.rms_norm(),
+            m.attitude_deg.rms_norm(),
+        ];
+        for (square, norm) in self.squares.iter_mut().zip(norms) {
+            *square += norm.powi(2);
+        }
+        for (times, t) in self.settled.iter_mut().zip(m.bias_convergence_s) {
+            // Never settling sorts last.
+            times.push(t.unwrap_or(f64::INFINITY));
+        }
+        for (sum, b) in self.block_nees.iter_mut().zip(m.block_nees) {
+            *sum += b;
+        }
+        self.rejected += m.rejected;
+        self.step_s.push(m.time_per_step_s);
+        self.update_s.push(m.time_per_update_s);
+        self.runs += 1;
+        Ok(())
+    }
+
+    /// The row reduced over the runs added.
+    ///
+    /// Errors: [`CampaignError::Reduce`] when the NEES has no finite value (or no run was
+    /// added).
+    pub fn reduce(&self) -> Result<CampaignRow, CampaignError> {
+        let wrap = |source| CampaignError::Reduce {
+            label: self.label.clone(),
+            source,
+        };
+        let n = self.runs.max(1) as f64;
+        let anees = self.nees.average(NE, DEFAULT_CONFIDENCE).map_err(wrap)?;
+        let anis = match self.nis.average(NZ, DEFAULT_CONFIDENCE) {
+            Ok(a) => Some(a),
+            // The unaided INS and the smoothers have no innovations of their own.
+            Err(ReduceError::NoFiniteSamples { .. }) => None,
+            Err(e) => return Err(wrap(e)),
+        };
+        let bias_settled_median_s = std::array::from_fn(|k| {
+            let m = median(&mut self.settled[k].clone());
+            m.is_finite().then_some(m)
+        });
+        Ok(CampaignRow {
+            label: self.label.clone(),
+            runs: self.runs,
+            velocity_rms: (self.squares[0] / n).sqrt(),
+            position_rms: (self.squares[1] / n).sqrt(),
+            attitude_rms_deg: (self.squares[2] / n).sqrt(),
+            bias_settled_median_s,
+            anees: anees.time_average,
+            anees_bounds: anees.nominal_bounds,
+            anees_inside: anees.fraction_inside,
+            nees_non_finite: anees.non_finite,
+            block_anees: self.block_nees.map(|b| b / n),
+            anis: anis.as_ref().map(|a| a.mean),
+            anis_bounds: anis.as_ref().map(|a| a.bounds),
+            rejected: self.rejected,
+            time_per_step_s: median(&mut self.step_s.clone()),
+            time_per_update_s: median(&mut self.update_s.clone()),
+        })
+    }
+}
+
+/// Reduces one row over the runs (all samples of the same label), added in order.
 pub fn reduce_row(samples: &[&RowSample]) -> Result<CampaignRow, CampaignError> {
-    let label = samples
-        .first()
-        .map_or_else(String::new, |s| s.label.clone());
-    let wrap = |source| CampaignError::Reduce {
-        label: label.clone(),
-        source,
-    };
-    let rms = |pick: &dyn Fn(&RunMetrics) -> f64| {
-        let ms = samples
-            .iter()
-            .map(|s| pick(&s.metrics).powi(2))
-            .sum::<f64>();
-        (ms / samples.len().max(1) as f64).sqrt()
-    };
-    let nees: Vec<&[f64]> = samples.iter().map(|s| s.metrics.nees.as_slice()).collect();
-    let anees = Anees::new(&nees, NE, DEFAULT_CONFIDENCE).map_err(wrap)?;
-    let nis: Vec<&[f64]> = samples.iter().map(|s| s.nis.as_slice()).collect();
-    let anis = match PooledAnis::new(&nis, NZ, DEFAULT_CONFIDENCE) {
-        Ok(a) => Some(a),
-        // The unaided INS and the smoothers have no innovations of their own.
-        Err(ReduceError::NoFiniteSamples { .. }) => None,
-        Err(e) => return Err(wrap(e)),
-    };
-    let bias_settled_median_s = std::array::from_fn(|k| {
-        // Never settling sorts last.
-        let mut times: Vec<f64> = samples
-            .iter()
-            .map(|s| s.metrics.bias_convergence_s[k].unwrap_or(f64::INFINITY))
-            .collect();
-        let m = median(&mut times);
-        m.is_finite().then_some(m)
-    });
-    Ok(CampaignRow {
-        runs: samples.len(),
-        velocity_rms: rms(&|m| m.velocity.rms_norm()),
-        position_rms: rms(&|m| m.position.rms_norm()),
-        attitude_rms_deg: rms(&|m| m.attitude_deg.rms_norm()),
-        bias_settled_median_s,
-        anees: anees.time_average,
-        anees_bounds: anees.nominal_bounds,
-        anees_inside: anees.fraction_inside,
-        nees_non_finite: anees.non_finite,
-        block_anees: std::array::from_fn(|b| {
-            samples.iter().map(|s| s.metrics.block_nees[b]).sum::<f64>()
-                / samples.len().max(1) as f64
-        }),
-        anis: anis.as_ref().map(|a| a.mean),
-        anis_bounds: anis.as_ref().map(|a| a.bounds),
-        rejected: samples.iter().map(|s| s.metrics.rejected).sum(),
-        time_per_step_s: median(
-            &mut samples
-                .iter()
-                .map(|s| s.metrics.time_per_step_s)
-                .collect::<Vec<_>>(),
-        ),
-        time_per_update_s: median(
-            &mut samples
-                .iter()
-                .map(|s| s.metrics.time_per_update_s)
-                .collect::<Vec<_>>(),
-        ),
-        label,
-    })
+    let mut sums = RowSums::new(samples.first().map_or("", |s| s.label.as_str()));
+    for sample in samples {
+        sums.add(sample)?;
+    }
+    sums.reduce()
 }
 
 /// The median (NaN for no values; NaNs sort last).

@@ -26,8 +26,10 @@ use crate::stats::chi2_mean_bounds;
 
 #[cfg(feature = "progress")]
 mod progress;
+mod sums;
 #[cfg(feature = "progress")]
 pub use progress::ProgressObserver;
+pub use sums::{PooledSums, StepSums};
 
 // ---------------------------------------------------------------------------------------
 // The harness
@@ -204,47 +206,15 @@ impl MonteCarlo {
         E: Send,
         O: CampaignObserver + ?Sized,
     {
-        let one = |index: usize| {
-            let run = self.run_index(index);
-            let start = Instant::now();
-            let result = f(run);
-            let elapsed = start.elapsed();
-            observer.on_run_done(run, elapsed, result.is_ok());
-            Run {
-                run,
-                elapsed,
-                result,
+        let one = |index: usize| self.one_run(observer, &f, index);
+        let (runs, threads, wall_time) = self.on_pool(observer, |parallel| {
+            #[cfg(feature = "parallel")]
+            if parallel {
+                return (0..self.runs).into_par_iter().map(one).collect::<Vec<_>>();
             }
-        };
-        #[cfg(feature = "parallel")]
-        let parallel = || (0..self.runs).into_par_iter().map(one).collect::<Vec<_>>();
-        #[cfg(feature = "parallel")]
-        let pool = match self.threads {
-            Some(n) if n > 0 => Some(rayon::ThreadPoolBuilder::new().num_threads(n).build()),
-            _ => None,
-        };
-        #[cfg(feature = "parallel")]
-        let threads = match &pool {
-            None => rayon::current_num_threads(),
-            Some(Ok(pool)) => pool.current_num_threads(),
-            Some(Err(_)) => 1,
-        };
-        // Without rayon every campaign runs on the calling thread, with the same results.
-        #[cfg(not(feature = "parallel"))]
-        let threads = 1;
-
-        observer.on_start(self.runs, threads);
-        let start = Instant::now();
-        #[cfg(feature = "parallel")]
-        let runs = match &pool {
-            None => parallel(),
-            Some(Ok(pool)) => pool.install(parallel),
-            Some(Err(_)) => (0..self.runs).map(one).collect(),
-        };
-        #[cfg(not(feature = "parallel"))]
-        let runs: Vec<_> = (0..self.runs).map(one).collect();
-        let wall_time = start.elapsed();
-
+            let _ = parallel;
+            (0..self.runs).map(one).collect::<Vec<_>>()
+        });
         let campaign = Campaign {
             runs_per_second: rate(runs.len(), wall_time),
             runs,
@@ -254,6 +224,142 @@ impl MonteCarlo {
         observer.on_finish(wall_time, campaign.failed());
         campaign
     }
+
+    /// Runs `f` once per run, in parallel, and folds each outcome into `init` with `fold`
+    /// in run order: the runs go in chunks of [`FOLD_CHUNK`], each chunk's outcomes are
+    /// folded before the next starts, so a campaign holds one chunk of outcomes at a time
+    /// whatever its number of runs. `fold` sees the runs in order, so the result does not
+    /// depend on the number of threads.
+    pub fn fold_observed<R, E, A, F, G, O>(
+        &self,
+        observer: &O,
+        init: A,
+        f: F,
+        mut fold: G,
+    ) -> Folded<A>
+    where
+        F: Fn(RunIndex) -> Result<R, E> + Sync,
+        R: Send,
+        E: Send,
+        A: Send,
+        G: FnMut(&mut A, &Run<R, E>) + Send,
+        O: CampaignObserver + ?Sized,
+    {
+        let one = |index: usize| self.one_run(observer, &f, index);
+        let mut value = init;
+        let mut failed = 0;
+        let ((), threads, wall_time) = self.on_pool(observer, |parallel| {
+            let mut start = 0;
+            while start < self.runs {
+                let end = (start + FOLD_CHUNK).min(self.runs);
+                #[cfg(feature = "parallel")]
+                let chunk: Vec<_> = if parallel {
+                    (start..end).into_par_iter().map(one).collect()
+                } else {
+                    (start..end).map(one).collect()
+                };
+                #[cfg(not(feature = "parallel"))]
+                let chunk: Vec<_> = {
+                    let _ = parallel;
+                    (start..end).map(one).collect()
+                };
+                for run in &chunk {
+                    failed += usize::from(run.result.is_err());
+                    fold(&mut value, run);
+                }
+                start = end;
+            }
+        });
+        observer.on_finish(wall_time, failed);
+        Folded {
+            value,
+            runs: self.runs,
+            failed,
+            threads,
+            wall_time,
+            runs_per_second: rate(self.runs, wall_time),
+        }
+    }
+
+    /// Run `index`: `f` timed, reported to `observer`.
+    fn one_run<R, E, F, O>(&self, observer: &O, f: &F, index: usize) -> Run<R, E>
+    where
+        F: Fn(RunIndex) -> Result<R, E> + Sync,
+        O: CampaignObserver + ?Sized,
+    {
+        let run = self.run_index(index);
+        let start = Instant::now();
+        let result = f(run);
+        let elapsed = start.elapsed();
+        observer.on_run_done(run, elapsed, result.is_ok());
+        Run {
+            run,
+            elapsed,
+            result,
+        }
+    }
+
+    /// Runs `work` on the campaign's pool — a local one of [`MonteCarlo::threads`], else
+    /// rayon's global pool — telling it whether it may run in parallel (not when the local
+    /// pool could not be built: then it runs on the calling thread, with the same results,
+    /// and the threads reported are 1). Returns its value, the threads and the wall time.
+    fn on_pool<T, W, O>(&self, observer: &O, work: W) -> (T, usize, Duration)
+    where
+        W: FnOnce(bool) -> T + Send,
+        T: Send,
+        O: CampaignObserver + ?Sized,
+    {
+        #[cfg(feature = "parallel")]
+        {
+            let pool = match self.threads {
+                Some(n) if n > 0 => Some(rayon::ThreadPoolBuilder::new().num_threads(n).build()),
+                _ => None,
+            };
+            let threads = match &pool {
+                None => rayon::current_num_threads(),
+                Some(Ok(pool)) => pool.current_num_threads(),
+                Some(Err(_)) => 1,
+            };
+            observer.on_start(self.runs, threads);
+            let start = Instant::now();
+            let value = match &pool {
+                None => work(true),
+                Some(Ok(pool)) => pool.install(|| work(true)),
+                Some(Err(_)) => work(false),
+            };
+            (value, threads, start.elapsed())
+        }
+        // Without rayon every campaign runs on the calling thread, with the same results.
+        #[cfg(not(feature = "parallel"))]
+        {
+            observer.on_start(self.runs, 1);
+            let start = Instant::now();
+            let value = work(false);
+            (value, 1, start.elapsed())
+        }
+    }
+}
+
+/// Runs per chunk of [`MonteCarlo::fold_observed`]: enough that the chunk's last run
+/// leaves the other threads idle for a small share of it, few enough that the outcomes
+/// held are small.
+pub const FOLD_CHUNK: usize = 64;
+
+/// A campaign folded run by run ([`MonteCarlo::fold_observed`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Folded<A> {
+    /// The fold's value after the last run.
+    pub value: A,
+    /// Runs made.
+    pub runs: usize,
+    /// Runs whose closure returned an error.
+    pub failed: usize,
+    /// Threads the campaign actually ran on.
+    pub threads: usize,
+    /// Wall time of the whole campaign.
+    pub wall_time: Duration,
+    /// Runs completed per second of wall time (0 for an empty campaign).
+    pub runs_per_second: f64,
 }
 
 fn rate(runs: usize, wall_time: Duration) -> f64 {
@@ -504,24 +610,31 @@ impl StepAverage {
         confidence: f64,
     ) -> Result<Self, ReduceError> {
         check_chi2_args(dof, confidence)?;
-        let steps = common_length(series)?;
-        let mut sum = vec![0.0; steps];
-        let mut count = vec![0usize; steps];
-        let mut non_finite = 0;
+        common_length(series)?;
+        let mut sums = StepSums::new();
         for run in series {
-            for (k, &value) in run.as_ref().iter().enumerate() {
-                if value.is_finite() {
-                    sum[k] += value;
-                    count[k] += 1;
-                } else {
-                    non_finite += 1;
-                }
-            }
+            sums.add(run.as_ref())?;
         }
+        Self::from_sums(&sums, dof, confidence)
+    }
 
+    /// The average of the runs summed in `sums` ([`StepSums`]: the reducer whose memory
+    /// does not grow with the runs); the same bits as [`StepAverage::new`] on the same runs
+    /// added in the same order.
+    ///
+    /// Errors: [`ReduceError::NoRuns`], [`ReduceError::ZeroDof`],
+    /// [`ReduceError::InvalidConfidence`], and [`ReduceError::NoFiniteSamples`] when no step
+    /// has a finite value.
+    pub fn from_sums(sums: &StepSums, dof: usize, confidence: f64) -> Result<Self, ReduceError> {
+        check_chi2_args(dof, confidence)?;
+        if sums.runs == 0 {
+            return Err(ReduceError::NoRuns);
+        }
+        let (sum, count, non_finite) = (&sums.sum, &sums.count, sums.non_finite);
+        let steps = sum.len();
         let mean: Vec<f64> = sum
             .iter()
-            .zip(&count)
+            .zip(count)
             .map(|(&s, &n)| if n > 0 { s / n as f64 } else { f64::NAN })
             .collect();
         // The bounds depend on the step's count alone, which is the same at nearly every
@@ -555,14 +668,14 @@ impl StepAverage {
         Ok(Self {
             dof,
             confidence,
-            runs: series.len(),
-            nominal_bounds: chi2_mean_bounds(confidence, dof, series.len()),
+            runs: sums.runs,
+            nominal_bounds: chi2_mean_bounds(confidence, dof, sums.runs),
             time_average,
             fraction_inside: inside as f64 / used.len() as f64,
             steps_used: used.len(),
             non_finite,
             mean,
-            count,
+            count: count.clone(),
             bounds,
         })
     }
@@ -637,18 +750,24 @@ impl PooledAverage {
         confidence: f64,
     ) -> Result<Self, ReduceError> {
         check_chi2_args(dof, confidence)?;
-        if series.is_empty() {
+        let mut sums = PooledSums::new();
+        for run in series {
+            sums.add(run.as_ref());
+        }
+        Self::from_sums(&sums, dof, confidence)
+    }
+
+    /// The pooled average of the runs summed in `sums` ([`PooledSums`]); the same bits as
+    /// [`PooledAverage::new`] on the same runs added in the same order.
+    ///
+    /// Errors: [`ReduceError::NoRuns`], [`ReduceError::ZeroDof`],
+    /// [`ReduceError::InvalidConfidence`], [`ReduceError::NoFiniteSamples`].
+    pub fn from_sums(sums: &PooledSums, dof: usize, confidence: f64) -> Result<Self, ReduceError> {
+        check_chi2_args(dof, confidence)?;
+        if sums.runs == 0 {
             return Err(ReduceError::NoRuns);
         }
-        let (mut sum, mut count, mut non_finite) = (0.0, 0usize, 0usize);
-        for &value in series.iter().flat_map(|s| s.as_ref()) {
-            if value.is_finite() {
-                sum += value;
-                count += 1;
-            } else {
-                non_finite += 1;
-            }
-        }
+        let (sum, count, non_finite) = (sums.sum, sums.count, sums.non_finite);
         if count == 0 {
             return Err(ReduceError::NoFiniteSamples { non_finite });
         }
@@ -657,7 +776,7 @@ impl PooledAverage {
         Ok(Self {
             dof,
             confidence,
-            runs: series.len(),
+            runs: sums.runs,
             count,
             non_finite,
             mean,
@@ -826,6 +945,99 @@ mod tests {
             assert_eq!(r.run, expected);
             assert_eq!(r.result, Ok(expected));
         }
+    }
+
+    /// The fold sees every run once, in run order, over several chunks, on any number of
+    /// threads: a running sum of floating-point values is the same to the bit as the
+    /// sequential one; failures are counted and folded too.
+    #[test]
+    fn a_fold_sees_the_runs_in_order_on_any_number_of_threads() {
+        let runs = 2 * FOLD_CHUNK + 5;
+        let work = |run: RunIndex| {
+            if run.index % 17 == 3 {
+                return Err(format!("run {}", run.index));
+            }
+            seeded_work(run)
+        };
+        let fold = |threads: usize| {
+            let mc = quiet(runs).with_seed(3).with_threads(threads);
+            mc.fold_observed(&(), (Vec::new(), 0.0), work, |(order, sum), run| {
+                order.push(run.run.index);
+                if let Ok(draws) = &run.result {
+                    *sum += draws.iter().sum::<f64>();
+                }
+            })
+        };
+        let sequential: f64 = (0..runs)
+            .filter_map(|i| work(quiet(runs).with_seed(3).run_index(i)).ok())
+            .map(|d| d.iter().sum::<f64>())
+            .sum();
+        for threads in [1, 2] {
+            let folded = fold(threads);
+            assert_eq!(folded.threads, threads);
+            assert_eq!(folded.value.0, (0..runs).collect::<Vec<_>>());
+            assert_eq!(
+                folded.value.1.to_bits(),
+                sequential.to_bits(),
+                "{threads} threads"
+            );
+            assert_eq!(
+                (folded.runs, folded.failed),
+                (runs, (0..runs).filter(|i| i % 17 == 3).count())
+            );
+        }
+    }
+
+    /// Sums over two halves of the runs merge into the sums over all (integer-valued here,
+    /// so every order gives the same floats); the averages from sums are the reducers' own.
+    #[test]
+    fn sums_merge_and_average_as_the_reducers_do() {
+        let nan = f64::NAN;
+        let series = [
+            vec![1.0, 2.0, nan],
+            vec![3.0, nan, 4.0],
+            vec![5.0, 6.0, 7.0],
+            vec![nan, 8.0, 9.0],
+        ];
+        let (mut all, mut first, mut second) = (StepSums::new(), StepSums::new(), StepSums::new());
+        let (mut pooled, mut pooled_first, mut pooled_second) =
+            (PooledSums::new(), PooledSums::new(), PooledSums::new());
+        for (i, s) in series.iter().enumerate() {
+            all.add(s).unwrap();
+            pooled.add(s);
+            if i < 2 {
+                first.add(s).unwrap();
+                pooled_first.add(s);
+            } else {
+                second.add(s).unwrap();
+                pooled_second.add(s);
+            }
+        }
+        first.merge(&second).unwrap();
+        pooled_first.merge(&pooled_second);
+        assert_eq!(first, all);
+        assert_eq!(pooled_first, pooled);
+        assert_eq!(
+            (all.count.as_slice(), all.non_finite, all.runs),
+            (&[3, 3, 3][..], 3, 4)
+        );
+        assert_eq!(
+            all.average(2, 0.95).unwrap(),
+            Anees::new(&series, 2, 0.95).unwrap()
+        );
+        assert_eq!(
+            pooled.average(2, 0.95).unwrap(),
+            PooledAnis::new(&series, 2, 0.95).unwrap()
+        );
+        assert!(matches!(
+            all.add(&[1.0]),
+            Err(ReduceError::LengthMismatch {
+                run: 4,
+                len: 1,
+                expected: 3
+            })
+        ));
+        assert_eq!(all.runs, 4, "a refused series adds nothing");
     }
 
     #[test]
