@@ -24,10 +24,10 @@
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-use super::smoother::{rts, PredictRecord, SmoothedEstimate, Smoother};
+use super::smoother::{PredictRecord, SmoothedEstimate, Smoother};
 use super::ukf::{
     check_config, gate_threshold, measurement_deviations, place_sigma_points, propagate_points,
-    reset_jacobian, sigma_mean, step_noise, MeasurementScratch,
+    reset_jacobian, sigma_mean, step_noise, unscented_smooth, MeasurementScratch,
 };
 use super::{
     CovarianceUpdate, Filter, Gate, Innovation, Normalization, ProcessNoise, SigmaWeights,
@@ -487,17 +487,11 @@ where
     /// cross-covariances, and the filtered and predicted covariances formed from their
     /// factors.
     fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {
-        let history = self.history.as_deref().unwrap_or(&[]);
-        Ok(
-            rts(&self.space, history, (self.t, self.x, self.covariance()))?
-                .into_iter()
-                .map(|(t, mut x, p)| {
-                    if self.config.kalman.normalization != Normalization::Never {
-                        self.space.normalize(&mut x);
-                    }
-                    SmoothedEstimate { t, x, p }
-                })
-                .collect(),
+        unscented_smooth(
+            &self.space,
+            self.history.as_deref(),
+            (self.t, self.x, self.covariance()),
+            self.config.kalman.normalization,
         )
     }
 }

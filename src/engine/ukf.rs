@@ -864,17 +864,37 @@ where
     /// The unscented RTS smoother (Särkkä 2008), with the recorded sigma-point
     /// cross-covariances.
     fn smooth(&self) -> Result<Vec<SmoothedEstimate<N, D>>> {
-        let history = self.history.as_deref().unwrap_or(&[]);
-        Ok(rts(&self.space, history, (self.t, self.x, self.p))?
-            .into_iter()
-            .map(|(t, mut x, p)| {
-                if self.config.kalman.normalization != Normalization::Never {
-                    self.space.normalize(&mut x);
-                }
-                SmoothedEstimate { t, x, p }
-            })
-            .collect())
+        unscented_smooth(
+            &self.space,
+            self.history.as_deref(),
+            (self.t, self.x, self.p),
+            self.config.kalman.normalization,
+        )
     }
+}
+
+/// The unscented RTS smoother (Särkkä 2008) of the UKF and the square-root UKF: the
+/// backward recursion over `history` (the sigma-point cross-covariances) from the filter's
+/// `last` estimate, the states projected back onto the manifold unless `normalization` is
+/// `Never`.
+pub(crate) fn unscented_smooth<Sp, const N: usize, const D: usize>(
+    space: &Sp,
+    history: Option<&[PredictRecord<N, D>]>,
+    last: (f64, SVector<f64, N>, SMatrix<f64, D, D>),
+    normalization: Normalization,
+) -> Result<Vec<SmoothedEstimate<N, D>>>
+where
+    Sp: StateSpace<N, D>,
+{
+    Ok(rts(space, history.unwrap_or(&[]), last)?
+        .into_iter()
+        .map(|(t, mut x, p)| {
+            if normalization != Normalization::Never {
+                space.normalize(&mut x);
+            }
+            SmoothedEstimate { t, x, p }
+        })
+        .collect())
 }
 
 #[cfg(test)]

@@ -527,18 +527,6 @@ fn check_chi2_args(dof: usize, confidence: f64) -> Result<(), ReduceError> {
     Ok(())
 }
 
-fn common_length<S: AsRef<[f64]>>(series: &[S]) -> Result<usize, ReduceError> {
-    let expected = series.first().ok_or(ReduceError::NoRuns)?.as_ref().len();
-    match series.iter().position(|s| s.as_ref().len() != expected) {
-        Some(run) => Err(ReduceError::LengthMismatch {
-            run,
-            len: series[run].as_ref().len(),
-            expected,
-        }),
-        None => Ok(expected),
-    }
-}
-
 /// A χ² statistic averaged across runs at each step of a common grid: ANEES over time
 /// ([`Anees`]) or ANIS per update index ([`AnisPerUpdate`]).
 ///
@@ -609,8 +597,8 @@ impl StepAverage {
         dof: usize,
         confidence: f64,
     ) -> Result<Self, ReduceError> {
+        // The arguments first: they are wrong whatever the series.
         check_chi2_args(dof, confidence)?;
-        common_length(series)?;
         let mut sums = StepSums::new();
         for run in series {
             sums.add(run.as_ref())?;
@@ -749,7 +737,6 @@ impl PooledAverage {
         dof: usize,
         confidence: f64,
     ) -> Result<Self, ReduceError> {
-        check_chi2_args(dof, confidence)?;
         let mut sums = PooledSums::new();
         for run in series {
             sums.add(run.as_ref());

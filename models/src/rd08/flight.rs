@@ -175,21 +175,8 @@ pub fn fly_filter(
     data: &FlightData,
     observer: &mut dyn FlightObserver,
 ) -> Result<(InsEngine, FilterRun), CaseError> {
-    let (mut filter, pad, first) = aligned_filter(scenario, x0_hat, data)?;
-    let fixes = &data.gps.unwrap_or(&[])[first..];
-    let model = scenario.gps_model();
-    let mut run = run_flight(
-        &mut filter,
-        data.imu,
-        fixes,
-        &model,
-        data.end,
-        Recording::Every(1),
-        observer,
-    )
-    .map_err(|e| index_in_log(e, first))?;
-    run.pad = pad;
-    run.gps_unused = first;
+    let (mut filter, pad) = aligned_filter(scenario, x0_hat, data)?;
+    let mut run = fly_flight_phase(scenario, &mut filter, data, pad, observer)?;
     if scenario.smoother && scenario.engine.has_smoother() {
         smooth_flight(&filter, &mut run)?;
     }
@@ -197,16 +184,42 @@ pub fn fly_filter(
 }
 
 /// `scenario`'s engine at `x̂₀` and `data`'s start, through the pad alignment if the
-/// scenario has one: the filter at the flight phase's start, the pad's report and the index
-/// of the first GPS fix of the flight phase.
+/// scenario has one: the filter at the flight phase's start, with [`on_the_pad`]'s report
+/// and first fix.
 fn aligned_filter(
     scenario: &Scenario,
     x0_hat: SVector<f64, NX>,
     data: &FlightData,
-) -> Result<(InsEngine, PadReport, usize), CaseError> {
+) -> Result<(InsEngine, (PadReport, usize)), CaseError> {
     let mut filter = scenario.build_filter_at(x0_hat, data.start)?;
-    let (pad, first) = on_the_pad(scenario, &mut filter, data)?;
-    Ok((filter, pad, first))
+    let pad = on_the_pad(scenario, &mut filter, data)?;
+    Ok((filter, pad))
+}
+
+/// Flies `filter`, at the flight phase's start after [`on_the_pad`] (its report and the
+/// index of the flight phase's first fix: `pad`), through `data`'s flight with GPS,
+/// recording every IMU step; the run carries the pad's report and the fixes of the wait
+/// left unused. A fix's place in an error is its index in the whole log.
+pub(crate) fn fly_flight_phase<F: Filter<NX, NE, NU>>(
+    scenario: &Scenario,
+    filter: &mut F,
+    data: &FlightData,
+    (pad, first): (PadReport, usize),
+    observer: &mut dyn FlightObserver,
+) -> Result<FilterRun, CaseError> {
+    let mut run = run_flight(
+        filter,
+        data.imu,
+        &data.gps.unwrap_or(&[])[first..],
+        &scenario.gps_model(),
+        data.end,
+        Recording::Every(1),
+        observer,
+    )
+    .map_err(|e| index_in_log(e, first))?;
+    run.pad = pad;
+    run.gps_unused = first;
+    Ok(run)
 }
 
 /// Takes `filter` (at `data`'s start) through the pad alignment if `scenario` has one;
@@ -252,24 +265,12 @@ pub fn fixed_lag_flight(
     data: &FlightData,
     observer: &mut dyn FlightObserver,
 ) -> Result<FilterRun, CaseError> {
-    let (filter, pad, first) = aligned_filter(scenario, x0_hat, data)?;
-    let fixes = &data.gps.unwrap_or(&[])[first..];
+    let (filter, pad) = aligned_filter(scenario, x0_hat, data)?;
     let started = Instant::now();
     let mut recorder = FixedLagRecorder::new(FixedLag::new(filter, lag_s)?);
-    let mut run = run_flight(
-        &mut recorder,
-        data.imu,
-        fixes,
-        &scenario.gps_model(),
-        data.end,
-        Recording::Every(1),
-        observer,
-    )
-    .map_err(|e| index_in_log(e, first))?;
+    let mut run = fly_flight_phase(scenario, &mut recorder, data, pad, observer)?;
     run.estimates = on_grid(&recorder.finish()?, &run.estimates, TIME_TOLERANCE)?;
     run.wall_time_s = started.elapsed().as_secs_f64();
-    run.pad = pad;
-    run.gps_unused = first;
     Ok(run)
 }
 
@@ -392,7 +393,7 @@ fn check_fix_times(fixes: &[GpsFix]) -> Result<(), CaseError> {
 
 /// `e` with a GPS sample index of the fixes from `first` on made an index into the whole
 /// log, so that an error names the fix the user can find.
-pub(crate) fn index_in_log(mut e: CaseError, first: usize) -> CaseError {
+fn index_in_log(mut e: CaseError, first: usize) -> CaseError {
     let error = match &mut e {
         CaseError::Run(error) | CaseError::Stopped { source: error, .. } => error,
         _ => return e,

@@ -6,7 +6,6 @@
 //! Kirubarajan, *Estimation with Applications to Tracking and Navigation*, §11.6).
 
 use fusekit::engine::{Imm, ModeProbabilities};
-use fusekit::run::Recording;
 use fusekit::{EngineKind, Filter, ProcessNoise};
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
@@ -14,9 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::ins::{InsSpace, NE, NU, NX};
 use crate::rd08::case::CaseError;
 use crate::rd08::config::{InsEngine, Scenario};
-use crate::rd08::flight::{
-    aided_label, index_in_log, on_the_pad, run_flight, FlightData, FlightObserver,
-};
+use crate::rd08::flight::{aided_label, fly_flight_phase, on_the_pad, FlightData, FlightObserver};
 use crate::rd08::pad::PadReport;
 use crate::rd08::record::FilterRun;
 
@@ -149,7 +146,7 @@ pub fn imm_flight(
         .map_err(|what| fusekit::FilterError::InvalidConfig { what })?;
     // The pad wait is the coast's (the vehicle at rest); the boost mode starts from its
     // alignment at ignition, with particles of its own if the engine samples.
-    let (coast, (pad, first)) = mode_filter(scenario, 1.0, x0_hat, data)?;
+    let (coast, pad) = mode_filter(scenario, 1.0, x0_hat, data)?;
     let own_draws = scenario
         .particle
         .with_seed(scenario.particle.seed.wrapping_add(1));
@@ -171,18 +168,6 @@ pub fn imm_flight(
         ],
     )?;
     imm.record_probabilities(true);
-    let fixes = &data.gps.unwrap_or(&[])[first..];
-    let mut run = run_flight(
-        &mut imm,
-        data.imu,
-        fixes,
-        &scenario.gps_model(),
-        data.end,
-        Recording::Every(1),
-        observer,
-    )
-    .map_err(|e| index_in_log(e, first))?;
-    run.pad = pad;
-    run.gps_unused = first;
+    let run = fly_flight_phase(scenario, &mut imm, data, pad, observer)?;
     Ok((run, imm.recorded_probabilities().to_vec()))
 }
